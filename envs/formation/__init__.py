@@ -1,0 +1,1 @@
+"""The formation environment's parts: config, geometry, the env, rendering."""

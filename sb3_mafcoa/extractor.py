@@ -1,0 +1,167 @@
+"""The MAFC-OA features extractor (paper §3, Fig. 2 and 3) for Stable-Baselines3."""
+
+from __future__ import annotations
+
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import Tensor, nn
+
+from sb3_mafcoa.gat import GraphAttentionNetwork
+from sb3_mafcoa.obs_utils import agent_index, own_rows, team_groups
+
+REQUIRED_KEYS = ("agent_index", "team_obs", "adjacency", "team_actions", "obstacles",
+                 "obstacle_mask")
+RELATIVE_MODES = ("edge", "frame", "none")
+OBSTACLE_ENCODERS = ("lstm", "mean")
+
+
+def check_team_space(observation_space: spaces.Space) -> tuple[int, int, int, int, int]:
+    """Validate the team Dict observation; return (N, F, H, M, obstacle features)."""
+    if not isinstance(observation_space, spaces.Dict):
+        raise ValueError(f"MAFC-OA needs the team Dict observation, got {observation_space}")
+    missing = [k for k in REQUIRED_KEYS if k not in observation_space.spaces]
+    if missing:
+        raise ValueError(f"observation space lacks keys {missing}; needs {REQUIRED_KEYS}")
+    n, f = observation_space["team_obs"].shape
+    _, h, n_actions = observation_space["team_actions"].shape
+    m, of = observation_space["obstacles"].shape
+    if observation_space["adjacency"].shape != (n, n):
+        raise ValueError(f"adjacency shape {observation_space['adjacency'].shape} != ({n}, {n})")
+    return n, f, h, m, of
+
+
+def _last_real_state(lstm: nn.LSTM, rows: Tensor, mask: Tensor) -> Tensor:
+    """Run ``lstm`` over the real rows (they come first) and return the hidden state after the
+    last real row; zeros where there is none."""
+    lengths = mask.sum(dim=-1).long()
+    longest = int(lengths.max()) if lengths.numel() else 0
+    batch = rows.shape[0]
+    if longest == 0:
+        return rows.new_zeros(batch, lstm.hidden_size)
+    out, _ = lstm(rows[:, :longest])
+    last = out[torch.arange(batch, device=rows.device), (lengths - 1).clamp(min=0)]
+    return last * (lengths > 0).unsqueeze(-1).to(last.dtype)
+
+
+class MAFCOAExtractor(BaseFeaturesExtractor):
+    """Observation attention network, action attention network and Multi-LSTM.
+
+    Output per agent row: ``[h_s || h_o || h_a]`` (``h_a`` only with ``action_attention``);
+    the actor reads the first ``actor_dim`` features (``[h_s || h_o]``), the critic all of them.
+
+    When a batch holds whole teams laid out contiguously (as SuperSuit steps them and
+    :class:`~sb3_mafcoa.buffers.TeamRolloutBuffer` samples them) and ``relative_positions`` is not
+    ``"frame"``, each team's graph is computed once and every agent takes its own row; otherwise
+    each row runs its team's graph. Both give the same numbers.
+
+    :param observation_space: the team Dict observation of ``envs.formation_v0``.
+    :param embed_dim: width of MLP1 (eq. 4) and of the read-outs h_s, h_a (FC4, FC7).
+    :param gat_heads: heads K per GAT layer (eq. 8).
+    :param gat_head_dim: width per head.
+    :param n_gat_layers: GAT layers, i.e. hops of information (paper: 3).
+    :param action_lstm_dim: width of the LSTM over each agent's last H actions (§3.2).
+    :param lstm_dim: width of the Multi-LSTM over sensed obstacles, h_o (§3.3).
+    :param relative_positions: ``"edge"`` (p_j - p_i as an edge attribute of every GAT layer,
+        one pass per team), ``"frame"`` (team positions taken relative to the receiver before
+        MLP1, one pass per agent) or ``"none"`` (absolute positions only).
+    :param action_attention: build the action attention network (h_a for the critic).
+    :param obstacle_encoder: ``"lstm"`` (Multi-LSTM, farthest first) or ``"mean"`` (ablation:
+        masked mean of per-obstacle embeddings).
+    :param use_graph: False (ablation) replaces the adjacency by self-loops only.
+    :param team_batching: allow computing each team once (off: always per row).
+    """
+
+    def __init__(self, observation_space: spaces.Dict, embed_dim: int = 64, gat_heads: int = 4,
+                 gat_head_dim: int = 16, n_gat_layers: int = 3, action_lstm_dim: int = 32,
+                 lstm_dim: int = 64, relative_positions: str = "edge",
+                 action_attention: bool = True, obstacle_encoder: str = "lstm",
+                 use_graph: bool = True, team_batching: bool = True) -> None:
+        n, f, _, _, of = check_team_space(observation_space)
+        for name, value in (("embed_dim", embed_dim), ("gat_heads", gat_heads),
+                            ("gat_head_dim", gat_head_dim), ("action_lstm_dim", action_lstm_dim),
+                            ("lstm_dim", lstm_dim)):
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}={value!r}: must be an integer >= 1")
+        if not isinstance(n_gat_layers, int) or n_gat_layers < 0:
+            raise ValueError(f"n_gat_layers={n_gat_layers!r}: must be an integer >= 0")
+        if relative_positions not in RELATIVE_MODES:
+            raise ValueError(f"relative_positions={relative_positions!r}: allowed {RELATIVE_MODES}")
+        if obstacle_encoder not in OBSTACLE_ENCODERS:
+            raise ValueError(f"obstacle_encoder={obstacle_encoder!r}: allowed {OBSTACLE_ENCODERS}")
+        actor_dim = embed_dim + lstm_dim
+        super().__init__(observation_space, actor_dim + (embed_dim if action_attention else 0))
+        self.n_agents = n
+        self.actor_dim = actor_dim
+        self.relative_positions = relative_positions
+        self.use_graph = use_graph
+        self.team_batching = team_batching
+        self.action_attention = action_attention
+        edge_dim = 2 if relative_positions == "edge" else 0
+
+        self.mlp1 = nn.Sequential(nn.Linear(f, embed_dim), nn.ReLU())
+        self.observation_gat = GraphAttentionNetwork(embed_dim, gat_heads, gat_head_dim,
+                                                     n_gat_layers, embed_dim, edge_dim)
+        if action_attention:
+            n_actions = observation_space["team_actions"].shape[-1]
+            self.action_lstm = nn.LSTM(n_actions, action_lstm_dim, batch_first=True)
+            self.action_gat = GraphAttentionNetwork(action_lstm_dim, gat_heads, gat_head_dim,
+                                                    n_gat_layers, embed_dim, edge_dim)
+        self.obstacle_encoder = obstacle_encoder
+        if obstacle_encoder == "lstm":
+            self.obstacle_lstm = nn.LSTM(of, lstm_dim, batch_first=True)
+        else:
+            self.obstacle_mlp = nn.Sequential(nn.Linear(of, lstm_dim), nn.ReLU())
+
+    def forward(self, observations: dict[str, Tensor]) -> Tensor:
+        n = self.n_agents
+        index = agent_index(observations["agent_index"], n)
+        team = observations["team_obs"]
+        adj = observations["adjacency"]
+        actions = observations["team_actions"]
+        batch = team.shape[0]
+        if not self.use_graph:
+            adj = torch.eye(n, device=team.device, dtype=team.dtype).expand(batch, n, n)
+
+        team_tensors = [team, adj] + ([actions] if self.action_attention else [])
+        groups = 0
+        if self.team_batching and self.relative_positions != "frame":
+            groups = team_groups(index, team_tensors, n)
+        if groups:  # one graph pass per team; row g*N+i takes node i of team g
+            picked = [t[::n] for t in team_tensors]
+            nodes = self._graph_nodes(*picked)
+            graph_features = nodes.reshape(batch, -1)
+        else:
+            if self.relative_positions == "frame":
+                me = own_rows(team, index)[:, None, 0:2]
+                team = torch.cat([team[..., 0:2] - me, team[..., 2:]], dim=-1)
+                team_tensors[0] = team
+            nodes = self._graph_nodes(*team_tensors)
+            graph_features = own_rows(nodes, index)
+
+        h_o = self._encode_obstacles(observations["obstacles"], observations["obstacle_mask"])
+        if self.action_attention:
+            h_s, h_a = graph_features.split(graph_features.shape[-1] // 2, dim=-1)
+            return torch.cat([h_s, h_o, h_a], dim=-1)
+        return torch.cat([graph_features, h_o], dim=-1)
+
+    def _graph_nodes(self, team: Tensor, adj: Tensor, actions: Tensor | None = None) -> Tensor:
+        """Per-node ``[h_s || h_a]`` ``(B, N, ·)`` of teams ``(B, N, F)``."""
+        edge_attr = None
+        if self.relative_positions == "edge":
+            pos = team[..., 0:2]
+            edge_attr = pos.unsqueeze(1) - pos.unsqueeze(2)  # [b, i, j] = p_j - p_i
+        h_s = self.observation_gat(self.mlp1(team), adj, edge_attr)
+        if actions is None:
+            return h_s
+        b, n, h, a = actions.shape
+        _, (last, _) = self.action_lstm(actions.reshape(b * n, h, a))
+        h_a = self.action_gat(last[-1].reshape(b, n, -1), adj, edge_attr)
+        return torch.cat([h_s, h_a], dim=-1)
+
+    def _encode_obstacles(self, obstacles: Tensor, mask: Tensor) -> Tensor:
+        if self.obstacle_encoder == "lstm":
+            return _last_real_state(self.obstacle_lstm, obstacles, mask)
+        weights = mask.unsqueeze(-1)
+        emb = self.obstacle_mlp(obstacles) * weights
+        return emb.sum(dim=1) / weights.sum(dim=1).clamp(min=1.0)

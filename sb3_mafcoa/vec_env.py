@@ -1,0 +1,147 @@
+"""SB3 vec env over a PettingZoo team env, built through SuperSuit, one row per agent.
+
+SuperSuit's own SB3 wrapper (3.11) has three traps that :class:`TeamVecEnv` mends:
+
+* ``PPO(..., seed=N)`` calls ``env.seed(N)``, which the wrapped Gymnasium vector env lacks;
+  here ``seed`` stores the seed and the next ``reset`` applies it (copy i gets ``seed + i``).
+* time-limit truncations never set ``infos[i]["TimeLimit.truncated"]``, so SB3 treated them as
+  terminal (no bootstrap); here it is set for truncated, non-terminated rows.
+* env copies are cloudpickled clones sharing one random state; here every copy is reseeded
+  from the base seed before its first episode.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import supersuit as ss
+from pettingzoo import ParallelEnv
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
+
+from envs.scenarios import make_env
+
+#: episode-end info keys VecMonitor copies into each episode record
+EPISODE_INFO_KEYS = ("success", "min_distance", "steps_to_form", "collisions_obstacle",
+                     "collisions_agent")
+
+
+class TeamVecEnv(VecEnv):
+    """SB3 ``VecEnv`` over SuperSuit's concatenated vector env of ``n_envs`` team copies.
+
+    Row ``g * N + i`` is agent i of copy g. ``num_envs = n_envs * N``.
+
+    :param venv: the Gymnasium vector env from ``concat_vec_envs_v1(..., base_class="gymnasium")``.
+    :param n_agents: team size N.
+    :param n_teams: number of team copies.
+    :param seed: base seed (None: drawn from the OS).
+    """
+
+    def __init__(self, venv: Any, n_agents: int, n_teams: int, seed: int | None = 0) -> None:
+        self.venv = venv
+        self.n_agents = n_agents
+        self.n_teams = n_teams
+        super().__init__(venv.num_envs, venv.observation_space, venv.action_space)
+        self.render_mode = getattr(venv, "render_mode", None)
+        self._pending_seed: int | None = (
+            int(np.random.SeedSequence().generate_state(1)[0]) if seed is None else int(seed)
+        )
+        self._actions: np.ndarray | None = None
+
+    def seed(self, seed: int | None = None) -> Sequence[None | int]:  # type: ignore[override]
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        self._pending_seed = int(seed)
+        return [self._pending_seed + g for g in range(self.n_teams)]
+
+    def reset(self):  # type: ignore[override]
+        seed, self._pending_seed = self._pending_seed, None
+        obs, infos = self.venv.reset(seed=seed)
+        self.reset_infos = list(infos)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        actions = np.asarray(actions)
+        if actions.shape[0] != self.num_envs:
+            raise ValueError(f"got {actions.shape[0]} actions for {self.num_envs} agent rows")
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, terminations, truncations, infos = self.venv.step(self._actions)
+        terminations = np.asarray(terminations, dtype=bool)
+        truncations = np.asarray(truncations, dtype=bool)
+        infos = list(infos)
+        for i in np.nonzero(truncations & ~terminations)[0]:
+            infos[i]["TimeLimit.truncated"] = True
+        return obs, np.asarray(rewards, dtype=np.float32), terminations | truncations, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [self.venv.render()]
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [self.render_mode for _ in self._get_indices(indices)]
+        raise AttributeError(f"TeamVecEnv does not expose per-row attribute {attr_name!r}")
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise AttributeError(f"TeamVecEnv cannot set {attr_name!r} on its env copies")
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        raise AttributeError(f"TeamVecEnv cannot call {method_name!r} on its env copies")
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+def make_vec_env(env: str | Callable[..., ParallelEnv], n_envs: int = 8, seed: int | None = 0,
+                 n_procs: int = 1, monitor: bool = True, **env_kwargs: Any) -> VecEnv:
+    """An SB3 ``VecEnv`` with one row per agent over ``n_envs`` copies of a team env.
+
+    Built as SuperSuit's ``pettingzoo_env_to_vec_env_v1`` then ``concat_vec_envs_v1``, adapted by
+    :class:`TeamVecEnv` and wrapped in ``VecMonitor`` (episode records carry
+    :data:`EPISODE_INFO_KEYS` when the env reports them).
+
+    :param env: a scenario name (``"obstacles-3"``; see :mod:`envs.scenarios`) or a factory
+        returning a PettingZoo ``ParallelEnv`` (called with ``env_kwargs``).
+    :param n_envs: number of team copies (rows = n_envs * N).
+    :param seed: base seed; copy g's episodes are seeded from ``seed + g``. None: random.
+    :param n_procs: worker processes stepping the copies (1: in this process).
+    :param monitor: wrap in ``VecMonitor``.
+    :param env_kwargs: overrides for the scenario (e.g. ``n_obstacles=12``) or the factory.
+    """
+    if not isinstance(n_envs, int) or n_envs < 1:
+        raise ValueError(f"n_envs={n_envs!r}: must be an integer >= 1")
+    if not isinstance(n_procs, int) or not 1 <= n_procs <= n_envs:
+        raise ValueError(f"n_procs={n_procs!r}: allowed [1, n_envs={n_envs}]")
+    if isinstance(env, str):
+        par_env = make_env(env, **env_kwargs)
+    elif callable(env):
+        par_env = env(**env_kwargs)
+    else:
+        raise ValueError(f"env={env!r}: give a scenario name or a ParallelEnv factory")
+    if not isinstance(par_env, ParallelEnv):
+        raise ValueError(f"the env factory returned {type(par_env).__name__}, not a ParallelEnv")
+    n_agents = len(par_env.possible_agents)
+    markov = ss.pettingzoo_env_to_vec_env_v1(par_env)
+    venv = ss.concat_vec_envs_v1(markov, n_envs, num_cpus=n_procs if n_procs > 1 else 0,
+                                 base_class="gymnasium")
+    vec: VecEnv = TeamVecEnv(venv, n_agents=n_agents, n_teams=n_envs, seed=seed)
+    if monitor:
+        vec = VecMonitor(vec, info_keywords=EPISODE_INFO_KEYS)
+    return vec
+
+
+def team_size(venv: VecEnv) -> int:
+    """N of a vec env built by :func:`make_vec_env` (wrappers unwrapped)."""
+    inner = venv
+    while not isinstance(inner, TeamVecEnv):
+        if not hasattr(inner, "venv"):
+            raise ValueError("not a vec env built by sb3_mafcoa.make_vec_env")
+        inner = inner.venv
+    return inner.n_agents
