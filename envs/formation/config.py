@@ -56,7 +56,8 @@ class FormationConfig:
 
     :param n_agents: team size N (>= 1).
     :param n_obstacles: obstacle count, or a ``(low, high)`` pair drawn uniformly per episode
-        (a training curriculum); high must not exceed ``max_obstacles``.
+        (a training curriculum). More than ``max_obstacles`` is allowed: agents
+        then sense only the closest ``max_obstacles``.
     :param max_obstacles: rows of the ``obstacles`` observation (fixed shape, closest kept).
     :param dynamics: ``"kinematic"`` (an action moves exactly ``step_size``) or ``"mpe"``
         (MPE double integrator: dt 0.1, damping 0.25, mass 1, speed cap).
@@ -75,7 +76,8 @@ class FormationConfig:
     :param centre_speed: distance the formation centre travels per step.
     :param min_travel: minimum straight distance from start S to target T.
     :param max_path_fraction: the centre's path is at most this fraction of
-        ``max_steps * centre_speed`` long, so an episode leaves time to form at T.
+        ``max_steps * centre_speed`` long (30 steps left to form at T by default); see
+        :attr:`max_path_length`.
     :param success_tol: vertex distance counted as "in formation"; None: 0.1 kinematic, 0.05 mpe.
     :param collision_penalty: reward subtracted per collision an agent is part of, per step.
     :param success_bonus: reward added to every agent on success.
@@ -125,11 +127,6 @@ class FormationConfig:
             raise ValueError(f"max_obstacles={self.max_obstacles!r}: must be an integer >= 1")
         _check_range("max_obstacles", self.max_obstacles, 1)
         lo, hi = _as_range("n_obstacles", self.n_obstacles, 0, integer=True)
-        if hi > self.max_obstacles:
-            raise ValueError(
-                f"n_obstacles={self.n_obstacles!r} exceeds max_obstacles={self.max_obstacles}: "
-                f"allowed [0, {self.max_obstacles}]"
-            )
         set_("obstacle_range", (int(lo), int(hi)))
         if self.dynamics not in DYNAMICS:
             raise ValueError(f"dynamics={self.dynamics!r}: allowed {DYNAMICS}")
@@ -160,12 +157,6 @@ class FormationConfig:
             _check_range(name, value, 1)
         _check_range("min_travel", self.min_travel, 0.0)
         _check_range("max_path_fraction", self.max_path_fraction, 0.0, 1.0, low_open=True)
-        if self.min_travel > self.max_path_fraction * self.max_steps * self.centre_speed:
-            raise ValueError(
-                f"min_travel={self.min_travel} is longer than the longest allowed path "
-                f"max_path_fraction*max_steps*centre_speed="
-                f"{self.max_path_fraction * self.max_steps * self.centre_speed:.3g}"
-            )
         half = self.box_half_width
         if 2 * half * 2**0.5 < self.min_travel:
             raise ValueError(
@@ -182,6 +173,13 @@ class FormationConfig:
     def box_half_width(self) -> float:
         """Half side of the square the formation centre stays in (whole formation inside)."""
         return 1.0 - self.formation_radius - self.agent_radius
+
+    @property
+    def max_path_length(self) -> float:
+        """Longest centre path drawn: ``max_path_fraction * max_steps * centre_speed``, but never
+        under 1.05 * ``min_travel`` (with short episodes the centre may then not arrive)."""
+        return max(self.max_path_fraction * self.max_steps * self.centre_speed,
+                   1.05 * self.min_travel)
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> "FormationConfig":

@@ -86,9 +86,7 @@ class FormationEnv(ParallelEnv):
         k = int(rng.integers(lo, hi + 1))
         self.obstacle_pos, self.obstacle_vel, self.obstacle_radius = self._spawn_obstacles(rng, k)
         self.path = CentrePath.sample(
-            rng, cfg.box_half_width, cfg.min_travel,
-            cfg.max_path_fraction * cfg.max_steps * cfg.centre_speed,
-        )
+            rng, cfg.box_half_width, cfg.min_travel, cfg.max_path_length)
         self.arc = 0.0
         self.centre = self.path.at(0.0)
         self.centre_vel = np.zeros(2)

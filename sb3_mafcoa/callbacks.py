@@ -1,0 +1,115 @@
+"""SB3 callbacks of a training run: the paper's indicators, periodic evaluation, checkpoints."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_mafcoa.evaluation import evaluate
+from sb3_mafcoa.model_io import atomic_pickle, atomic_save
+
+
+class IndicatorCallback(BaseCallback):
+    """Logs the paper's indicators from the last episodes (VecMonitor records) at every rollout:
+    ``rollout/success_rate``, ``rollout/min_distance``, ``rollout/steps_to_form``,
+    ``rollout/collisions`` (per agent per episode) and ``train/policy_entropy`` (the paper's
+    "distance entropy" is the policy's entropy, ``-train/entropy_loss``; design doc §2).
+    SB3 logs ``train/value_loss`` itself."""
+
+    KEYS = ("success", "min_distance", "steps_to_form")
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        infos = [e for e in self.model.ep_info_buffer if "success" in e]
+        if infos:
+            self.logger.record("rollout/success_rate", float(np.mean([e["success"] for e in infos])))
+            self.logger.record("rollout/min_distance", float(np.mean([e["min_distance"] for e in infos])))
+            self.logger.record("rollout/steps_to_form", float(np.mean([e["steps_to_form"] for e in infos])))
+            self.logger.record("rollout/collisions", float(np.mean(
+                [e["collisions_obstacle"] + e["collisions_agent"] for e in infos])))
+        entropy_loss = self.logger.name_to_value.get("train/entropy_loss")
+        if entropy_loss is not None:
+            self.logger.record("train/policy_entropy", -float(entropy_loss))
+
+
+class PeriodicEvalCallback(BaseCallback):
+    """Every ``eval_freq`` agent-steps, evaluate ``episodes`` seeded team episodes and keep the
+    best model by success rate (ties: team reward) as ``best_model.zip``. SB3's EvalCallback
+    ranks by mean reward over vec-env rows; the task's measure is team success.
+
+    :param run_dir: the run folder.
+    :param scenario: scenario name; :param env_kwargs: its overrides.
+    :param eval_freq: agent-steps between evaluations; :param episodes: episodes each.
+    :param seed: first episode seed.
+    """
+
+    def __init__(self, run_dir: Path, scenario: str, env_kwargs: dict, eval_freq: int,
+                 episodes: int, seed: int) -> None:
+        super().__init__()
+        self.run_dir, self.scenario, self.env_kwargs = run_dir, scenario, env_kwargs
+        self.eval_freq, self.episodes, self.seed = eval_freq, episodes, seed
+        self.history_path = run_dir / "evaluations.json"
+        self.history: list[dict] = (json.loads(self.history_path.read_text())
+                                    if self.history_path.is_file() else [])
+        self.best = max(((h["success_rate"], h["team_reward"]) for h in self.history),
+                        default=(-1.0, -np.inf))
+        self._next = None
+
+    def _on_training_start(self) -> None:
+        done = self.model.num_timesteps
+        self._next = (done // self.eval_freq + 1) * self.eval_freq
+
+    def _on_step(self) -> bool:
+        if self.model.num_timesteps >= self._next:
+            self._next += self.eval_freq
+            self.run_eval()
+        return True
+
+    def run_eval(self) -> None:
+        summary, _ = evaluate(self.model, self.scenario, self.episodes, self.seed,
+                              **self.env_kwargs)
+        record = {"timesteps": int(self.model.num_timesteps), **summary.__dict__}
+        self.history.append(record)
+        self.history_path.write_text(json.dumps(self.history, indent=1))
+        for key in ("success_rate", "min_distance", "steps_to_form", "collisions", "team_reward"):
+            self.logger.record(f"eval/{key}", record[key])
+        score = (summary.success_rate, summary.team_reward)
+        if score > self.best:
+            self.best = score
+            atomic_save(self.model, self.run_dir / "best_model.zip")
+
+
+class CheckpointSaver(BaseCallback):
+    """Every ``save_freq`` agent-steps write ``checkpoints/step_<n>.zip`` and ``last.zip`` (plus
+    the VecNormalize statistics), atomically. ``save_freq`` 0 only saves when called."""
+
+    def __init__(self, run_dir: Path, save_freq: int) -> None:
+        super().__init__()
+        self.dir = run_dir / "checkpoints"
+        self.save_freq = save_freq
+        self._next = None
+
+    def _on_training_start(self) -> None:
+        if self.save_freq:
+            self._next = (self.model.num_timesteps // self.save_freq + 1) * self.save_freq
+
+    def _on_step(self) -> bool:
+        if self.save_freq and self.model.num_timesteps >= self._next:
+            self._next += self.save_freq
+            self.save(keep_step=True)
+        return True
+
+    def save(self, keep_step: bool = False) -> Path:
+        self.dir.mkdir(parents=True, exist_ok=True)
+        last = atomic_save(self.model, self.dir / "last.zip")
+        if keep_step:
+            atomic_save(self.model, self.dir / f"step_{self.model.num_timesteps}.zip")
+        env = self.model.get_vec_normalize_env()
+        if env is not None:
+            atomic_pickle(env, self.dir / "vecnormalize.pkl")
+        return last

@@ -1,0 +1,230 @@
+"""``python -m sb3_mafcoa {main,train,evaluate,render,table,plot}`` (also ``sb3-mafcoa``).
+
+Bad input (unknown scenario, missing or foreign checkpoint, config typo) ends with a one-line
+``error: ...`` on stderr and exit code 2, not a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_mafcoa.algos import ALGOS, CLASSICAL
+from sb3_mafcoa.config import ConfigError, load_config
+from sb3_mafcoa.model_io import CheckpointError
+
+DEFAULT_SCENARIO = "formation-3"
+
+
+def _policy_for(model_path: str | None, scenario: str, env_kwargs: dict[str, Any]):
+    """The policy to run: a checked checkpoint, or the classical controller when no model."""
+    from envs.controller import PotentialFieldController
+    from envs.scenarios import make_env
+    from sb3_mafcoa.model_io import load_model
+
+    env = make_env(scenario, **env_kwargs)
+    if model_path is None:
+        return PotentialFieldController(env.config), "classical"
+    return load_model(model_path, env.observation_space(env.possible_agents[0])), model_path
+
+
+def _scenario_of(args: argparse.Namespace) -> str:
+    if args.scenario:
+        return args.scenario
+    if args.model:
+        config = Path(args.model).resolve().parent / "config.yml"
+        if not config.is_file():
+            config = Path(args.model).resolve().parent.parent / "config.yml"
+        if config.is_file():
+            return yaml.safe_load(config.read_text())["scenario"]
+    if args.model:
+        raise ConfigError("give --scenario (no config.yml beside the checkpoint)")
+    return DEFAULT_SCENARIO
+
+
+def _env_kwargs(items: Sequence[str] | None) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for text in items or []:
+        if "=" not in text:
+            raise ConfigError(f"--env {text!r}: expected key=value (e.g. n_obstacles=6)")
+        key, value = text.split("=", 1)
+        out[key] = yaml.safe_load(value)
+    return out
+
+
+# ---------------------------------------------------------------- commands
+def cmd_train(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.training import train
+
+    config = load_config(args.algo, args.scenario, args.config, args.set)
+    run_dir = train(config, log_root=args.log_root, run_dir=Path(args.run_dir) if args.run_dir
+                    else None, resume=args.resume, progress_bar=not args.no_progress)
+    print((run_dir / "final_eval.md").read_text())
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.evaluation import MARKDOWN_HEADER, evaluate, write_summaries
+
+    scenario = _scenario_of(args)
+    kwargs = _env_kwargs(args.env)
+    counts = args.obstacles or [None]
+    summaries = []
+    print(MARKDOWN_HEADER)
+    for count in counts:
+        cell_kwargs = dict(kwargs) if count is None else {**kwargs, "n_obstacles": count}
+        policy, _ = _policy_for(args.model, scenario, cell_kwargs)
+        summary, _ = evaluate(policy, scenario, args.episodes, args.seed, **cell_kwargs)
+        summaries.append(summary)
+        print(summary.row(), flush=True)
+    if args.out:
+        json_path, md_path = write_summaries(summaries, args.out,
+                                             title=f"Evaluation of {args.model or 'classical'}")
+        print(f"wrote {json_path} and {md_path}")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from envs.formation.rendering import write_gif
+    from envs.scenarios import make_env
+    from sb3_mafcoa.evaluation import run_episode
+
+    scenario = _scenario_of(args)
+    kwargs = _env_kwargs(args.env)
+    policy, _ = _policy_for(args.model, scenario, kwargs)
+    env = make_env(scenario, render_mode="rgb_array", **kwargs)
+    frames: list = []
+    result = run_episode(env, policy, args.seed, frames=frames)
+    path = write_gif(frames, args.out)
+    print(f"wrote {path}: success={result.success} min_distance={result.min_distance:.3f} "
+          f"collisions={result.collisions} steps={result.episode_steps}")
+    return 0
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.table import run_table
+
+    models: dict[str, list[str]] = {}
+    for text in args.model or []:
+        if "=" not in text:
+            raise ConfigError(f"--model {text!r}: expected name=path[,path...]")
+        name, paths = text.split("=", 1)
+        models[name] = [p for p in paths.split(",") if p]
+    md, json_path = run_table(models, agents=args.agents, obstacles=args.obstacles,
+                              episodes=args.episodes, seed=args.seed, out=args.out)
+    print(md)
+    print(f"wrote {args.out}.md and {json_path}")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.plotting import plot_runs
+
+    path = plot_runs([Path(r) for r in args.runs], Path(args.out), labels=args.label)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_main(args: argparse.Namespace) -> int:
+    """Train MAFC-OA on the default scenario, print the evaluation table, write a GIF."""
+    from envs.formation.rendering import write_gif
+    from envs.scenarios import make_env
+    from sb3_mafcoa.evaluation import run_episode
+    from sb3_mafcoa.model_io import load_model
+    from sb3_mafcoa.training import train
+
+    config = load_config("mafcoa", args.scenario, None, args.set)
+    run_dir = train(config, log_root=args.log_root, progress_bar=not args.no_progress)
+    print((run_dir / "final_eval.md").read_text())
+    env = make_env(config.scenario, render_mode="rgb_array", **config.env_kwargs)
+    best = run_dir / "best_model.zip"
+    model = load_model(run_dir / f"{config.scenario}.zip")
+    frames: list = []
+    result = run_episode(env, model, config.final_eval_seed, frames=frames)
+    gif = write_gif(frames, run_dir / "episode.gif")
+    print(f"GIF of seed {config.final_eval_seed}: {gif} (success={result.success}); "
+          f"best periodic model: {best if best.is_file() else 'none'}")
+    return 0
+
+
+# ---------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sb3_mafcoa", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def add_train_args(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="config override, e.g. n_timesteps=200000 or ppo.learning_rate=1e-4")
+        p.add_argument("--log-root", default="logs", help="runs go to LOG_ROOT/<algo>/<scenario>_<k>")
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("main", help="train MAFC-OA on the default scenario, evaluate, write a GIF")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO)
+    add_train_args(p)
+    p.set_defaults(func=cmd_main)
+
+    p = sub.add_parser("train", help="train one run (RL-Zoo folder layout)")
+    p.add_argument("--algo", default="mafcoa", choices=sorted(ALGOS))
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO)
+    p.add_argument("--config", help="YAML config (default: the one shipped for algo/scenario)")
+    p.add_argument("--resume", action="store_true", help="continue the latest (or --run-dir) run")
+    p.add_argument("--run-dir", help="explicit run folder")
+    add_train_args(p)
+    p.set_defaults(func=cmd_train)
+
+    def add_policy_args(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--model", help="checkpoint zip (omit for the classical controller)")
+        p.add_argument("--scenario", help="scenario (default: from the run's config.yml)")
+        p.add_argument("--env", action="append", metavar="KEY=VALUE", help="env override")
+        p.add_argument("--seed", type=int, default=1000, help="first episode seed")
+
+    p = sub.add_parser("evaluate", help="seeded evaluation of a checkpoint or the controller")
+    add_policy_args(p)
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--obstacles", type=int, nargs="+", help="evaluate each obstacle count")
+    p.add_argument("--out", help="write OUT.json and OUT.md")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("render", help="write a GIF of one episode")
+    add_policy_args(p)
+    p.add_argument("--out", default="episode.gif")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("table", help="the paper's Table 1 grid for checkpoints + the controller")
+    p.add_argument("--model", action="append", metavar="NAME=PATH[,PATH]",
+                   help="checkpoints of one algorithm (one per team size)")
+    p.add_argument("--agents", type=int, nargs="+", default=[3, 6])
+    p.add_argument("--obstacles", type=int, nargs="+", default=[1, 3, 6, 12])
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--out", default="table1")
+    p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("plot", help="Fig. 5/6-style training curves of runs")
+    p.add_argument("runs", nargs="+", help="run folders (with progress.csv)")
+    p.add_argument("--label", action="append", help="legend label per run (default: algo)")
+    p.add_argument("--out", default="training_curves.png")
+    p.set_defaults(func=cmd_plot)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, CheckpointError, ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

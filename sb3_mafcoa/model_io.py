@@ -1,0 +1,92 @@
+"""Checkpoints: atomic saves and loads that check the checkpoint fits the env."""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from pathlib import Path
+from typing import Any
+
+from gymnasium import spaces
+from stable_baselines3 import PPO
+from stable_baselines3.common.save_util import load_from_zip_file
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, corrupt or made for another env."""
+
+
+def atomic_save(model: PPO, path: str | Path) -> Path:
+    """``model.save`` to a temporary file beside ``path``, then rename: a crash or Ctrl-C never
+    leaves a half-written zip in place of the last good one."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.zip")
+    model.save(tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def atomic_pickle(obj: Any, path: str | Path) -> Path:
+    """``obj.save(path)`` (e.g. VecNormalize) through a temporary file and a rename."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    obj.save(str(tmp))
+    os.replace(tmp, path)
+    return path
+
+
+def checkpoint_spaces(path: str | Path) -> tuple[spaces.Space, spaces.Space]:
+    """The observation and action spaces stored in a checkpoint (clear errors if it is bad)."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} not found")
+    if not zipfile.is_zipfile(path):
+        raise CheckpointError(f"checkpoint {path} is not a zip file (corrupt or wrong file)")
+    try:
+        data, _, _ = load_from_zip_file(path, device="cpu", load_data=True)
+    except Exception as exc:  # noqa: BLE001 - any failure inside SB3's reader means a bad file
+        raise CheckpointError(f"checkpoint {path} cannot be read: {exc}") from exc
+    if not data or "observation_space" not in data:
+        raise CheckpointError(f"checkpoint {path} holds no SB3 model data")
+    return data["observation_space"], data["action_space"]
+
+
+def describe_mismatch(saved: spaces.Space, current: spaces.Space) -> str | None:
+    """None if the spaces match, else which entries differ and how (e.g. team size)."""
+    if saved == current:
+        return None
+    if isinstance(saved, spaces.Dict) and isinstance(current, spaces.Dict):
+        problems = []
+        for key in sorted(set(saved.spaces) | set(current.spaces)):
+            a, b = saved.spaces.get(key), current.spaces.get(key)
+            if a is None or b is None:
+                problems.append(f"{key}: {'missing in checkpoint' if a is None else 'missing in env'}")
+            elif a != b:
+                a_shape = getattr(a, "shape", a)
+                b_shape = getattr(b, "shape", b)
+                problems.append(f"{key}: checkpoint {a_shape} vs env {b_shape}")
+        hint = ""
+        if "adjacency" in saved.spaces and "adjacency" in current.spaces:
+            n_saved, n_env = saved["adjacency"].shape[0], current["adjacency"].shape[0]
+            if n_saved != n_env:
+                hint = f" (checkpoint is for {n_saved} agents, env has {n_env})"
+            elif saved["obstacles"].shape != current["obstacles"].shape:
+                hint = (f" (checkpoint has max_obstacles={saved['obstacles'].shape[0]}, env "
+                        f"{current['obstacles'].shape[0]})")
+        return "; ".join(problems) + hint
+    return f"checkpoint {saved} vs env {current}"
+
+
+def load_model(path: str | Path, observation_space: spaces.Space | None = None,
+               device: str = "cpu", **kwargs: Any) -> PPO:
+    """``PPO.load`` after checking the file and (if given) that its observation space matches.
+
+    :raises CheckpointError: missing/corrupt file, or a space mismatch naming the entry.
+    """
+    saved, _ = checkpoint_spaces(path)
+    if observation_space is not None:
+        problem = describe_mismatch(saved, observation_space)
+        if problem:
+            raise CheckpointError(f"checkpoint {path} does not fit this env: {problem}")
+    return PPO.load(path, device=device, **kwargs)

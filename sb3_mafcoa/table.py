@@ -1,0 +1,64 @@
+"""The paper's Table 1 grid: success per (agents, obstacles) for checkpoints and the controller."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+from sb3_mafcoa.algos import CLASSICAL
+from sb3_mafcoa.evaluation import evaluate
+from sb3_mafcoa.model_io import CheckpointError, checkpoint_spaces, load_model
+
+
+def run_table(models: dict[str, list[str]], agents: list[int], obstacles: list[int],
+              episodes: int = 100, seed: int = 1000, out: str | Path = "table1",
+              include_classical: bool = True) -> tuple[str, Path]:
+    """Evaluate every (algorithm, N) with a checkpoint for N on ``obstacles-N`` with each
+    obstacle count; the classical controller on every N. Writes ``out.md`` and ``out.json``.
+
+    :param models: ``{name: [checkpoint, ...]}``; each checkpoint's team size is read from it.
+    :return: the Markdown table and the JSON path.
+    """
+    by_size: dict[str, dict[int, str]] = {}
+    for name, paths in models.items():
+        for path in paths:
+            obs_space, _ = checkpoint_spaces(path)
+            n = int(obs_space["adjacency"].shape[0])
+            by_size.setdefault(name, {})[n] = path
+        missing = [n for n in agents if n not in by_size.get(name, {})]
+        if missing:
+            raise CheckpointError(f"--model {name}: no checkpoint for team sizes {missing}")
+    rows, records = [], []
+    names = list(by_size) + ([CLASSICAL] if include_classical else [])
+    for name in names:
+        for n in agents:
+            cells = []
+            for k in obstacles:
+                scenario = f"obstacles-{n}"
+                if name == CLASSICAL:
+                    from envs.controller import PotentialFieldController
+                    from envs.scenarios import scenario_config
+
+                    policy = PotentialFieldController(scenario_config(scenario, n_obstacles=k))
+                    source = CLASSICAL
+                else:
+                    source = by_size[name][n]
+                    policy = load_model(source)
+                summary, _ = evaluate(policy, scenario, episodes, seed, n_obstacles=k)
+                successes = round(summary.success_rate * episodes)
+                cells.append(f"{successes}/{episodes}")
+                records.append({"algo": name, "checkpoint": source, **asdict(summary)})
+                print(f"[table] {name} N={n} obstacles={k}: {successes}/{episodes}", flush=True)
+            rows.append(f"| {name} ({n}) | " + " | ".join(cells) + " |")
+    header = ("| method (agents) | " + " | ".join(f"{k} obstacles" for k in obstacles) + " |\n|---|"
+              + "---|" * len(obstacles))
+    md = "\n".join([header] + rows) + "\n"
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".md").write_text(
+        f"Success out of {episodes} seeded episodes (seeds {seed}..{seed + episodes - 1}), "
+        "deterministic actions.\n\n" + md)
+    json_path = out.with_suffix(".json")
+    json_path.write_text(json.dumps(records, indent=1))
+    return md, json_path

@@ -1,0 +1,141 @@
+"""One training run: build the vec env and PPO from a :class:`TrainConfig`, train with the
+callbacks, keep checkpoints, resume. Runs go to ``logs/<algo>/<scenario>_<id>/`` (RL Zoo)."""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+
+from sb3_mafcoa.algos import algo_spec
+from sb3_mafcoa.buffers import TeamRolloutBuffer
+from sb3_mafcoa.callbacks import CheckpointSaver, IndicatorCallback, PeriodicEvalCallback
+from sb3_mafcoa.config import ConfigError, TrainConfig
+from sb3_mafcoa.evaluation import evaluate, write_summaries
+from sb3_mafcoa.model_io import atomic_save
+from sb3_mafcoa.vec_env import make_vec_env
+
+
+def new_run_dir(log_root: str | Path, algo: str, scenario: str) -> Path:
+    """``<log_root>/<algo>/<scenario>_<k>`` with k one more than the highest existing."""
+    parent = Path(log_root) / algo
+    parent.mkdir(parents=True, exist_ok=True)
+    pattern = re.compile(rf"^{re.escape(scenario)}_(\d+)$")
+    ids = [int(m.group(1)) for p in parent.iterdir() if (m := pattern.match(p.name))]
+    run = parent / f"{scenario}_{max(ids, default=0) + 1}"
+    run.mkdir()
+    return run
+
+
+def latest_run_dir(log_root: str | Path, algo: str, scenario: str) -> Path:
+    parent = Path(log_root) / algo
+    pattern = re.compile(rf"^{re.escape(scenario)}_(\d+)$")
+    runs = sorted(((int(m.group(1)), p) for p in parent.glob(f"{scenario}_*")
+                   if (m := pattern.match(p.name))), reverse=True) if parent.is_dir() else []
+    if not runs:
+        raise ConfigError(f"no run of {algo} on {scenario} under {parent} to resume")
+    return runs[0][1]
+
+
+def build_env(config: TrainConfig) -> VecEnv:
+    env = make_vec_env(config.scenario, n_envs=config.n_envs, seed=config.seed,
+                       n_procs=config.n_procs, **config.env_kwargs)
+    if config.normalize_reward:
+        env = VecNormalize(env, norm_obs=False, norm_reward=True, gamma=config.ppo["gamma"])
+    return env
+
+
+def build_model(config: TrainConfig, env: VecEnv) -> PPO:
+    spec = algo_spec(config.algo)
+    extra: dict[str, Any] = {}
+    if spec.team_buffer:
+        extra["rollout_buffer_class"] = TeamRolloutBuffer
+    return PPO(spec.policy, env, seed=config.seed, policy_kwargs=config.policy_kwargs or None,
+               device="cpu", verbose=0, **config.ppo, **extra)
+
+
+def train(config: TrainConfig, log_root: str | Path = "logs", run_dir: Path | None = None,
+          resume: bool = False, progress_bar: bool = True, verbose: bool = True) -> Path:
+    """Train (or resume) one run and return its folder.
+
+    The folder holds ``config.yml``, ``progress.csv``, TensorBoard events, ``checkpoints/``
+    (periodic, ``last.zip``), ``best_model.zip`` (periodic evaluation), ``evaluations.json`` and,
+    at the end, ``<scenario>.zip`` and ``final_eval.{json,md}``. Ctrl-C saves
+    ``checkpoints/last.zip`` and re-raises ``KeyboardInterrupt``; ``resume=True`` continues from
+    it up to ``n_timesteps``.
+    """
+    torch.set_num_threads(config.torch_threads)
+    if resume:
+        run_dir = run_dir or latest_run_dir(log_root, config.algo, config.scenario)
+        saved = TrainConfig(**_yaml_load(run_dir / "config.yml"))
+        # resume what was started; only the budget may be raised
+        saved.n_timesteps = max(saved.n_timesteps, config.n_timesteps)
+        config = saved
+        config.save(run_dir / "config.yml")
+        last = run_dir / "checkpoints" / "last.zip"
+        if not last.is_file():
+            raise ConfigError(f"{run_dir} has no checkpoints/last.zip to resume from")
+    else:
+        run_dir = run_dir or new_run_dir(log_root, config.algo, config.scenario)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        config.save(run_dir / "config.yml")
+
+    env = build_env(config)
+    if resume:
+        stats = run_dir / "checkpoints" / "vecnormalize.pkl"
+        if config.normalize_reward and stats.is_file():
+            env = VecNormalize.load(str(stats), env.venv)
+        model = PPO.load(run_dir / "checkpoints" / "last.zip", env=env, device="cpu")
+    else:
+        model = build_model(config, env)
+    model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
+
+    saver = CheckpointSaver(run_dir, config.checkpoint_freq)
+    callbacks: list = [IndicatorCallback(), saver]
+    if config.eval_freq:
+        callbacks.append(PeriodicEvalCallback(run_dir, config.scenario, config.env_kwargs,
+                                              config.eval_freq, config.eval_episodes,
+                                              config.eval_seed))
+    remaining = config.n_timesteps - model.num_timesteps
+    if verbose:
+        print(f"[train] {config.algo} on {config.scenario} (N={config.n_agents}), seed "
+              f"{config.seed}, {config.n_timesteps} agent-steps -> {run_dir}", flush=True)
+    start = time.perf_counter()
+    if remaining > 0:
+        try:
+            model.learn(remaining, callback=CallbackList(callbacks), progress_bar=progress_bar,
+                        reset_num_timesteps=not resume)
+        except KeyboardInterrupt:
+            saver.save()
+            if verbose:
+                print(f"\n[train] interrupted at {model.num_timesteps} agent-steps; saved "
+                      f"{run_dir / 'checkpoints' / 'last.zip'} (continue with --resume)", flush=True)
+            raise
+    saver.save()
+    final = atomic_save(model, run_dir / f"{config.scenario}.zip")
+    elapsed = time.perf_counter() - start
+    summary, _ = evaluate(model, config.scenario, config.final_eval_episodes,
+                          config.final_eval_seed, **config.env_kwargs)
+    write_summaries([summary], run_dir / "final_eval", title=f"{config.algo} {run_dir.name}")
+    timing = {"train_wall_s": elapsed, "agent_steps": int(model.num_timesteps),
+              "final_eval": asdict(summary)}
+    (run_dir / "run_info.json").write_text(json.dumps(timing, indent=2))
+    if verbose:
+        print(f"[train] done in {elapsed:.0f}s; model {final}", flush=True)
+    env.close()
+    return run_dir
+
+
+def _yaml_load(path: Path) -> dict[str, Any]:
+    import yaml
+
+    return yaml.safe_load(path.read_text())
