@@ -18,19 +18,22 @@ PANELS = [
 
 
 def read_progress(run_dir: Path) -> dict[str, list[tuple[float, float]]]:
+    """``{column: [(agent-steps, value), ...]}`` of a run, resumed segments joined in order."""
+    run_dir = Path(run_dir)
     path = run_dir / "progress.csv"
     if not path.is_file():
         raise FileNotFoundError(f"{path} not found (is {run_dir} a training run folder?)")
     series: dict[str, list[tuple[float, float]]] = {}
-    with path.open() as fh:
-        for row in csv.DictReader(fh):
-            step = row.get("time/total_timesteps")
-            if not step:
-                continue
-            for key, value in row.items():
-                if value not in ("", None):
-                    series.setdefault(key, []).append((float(step), float(value)))
-    return series
+    for part in [*run_dir.glob("progress.until-*.csv"), path]:
+        with part.open() as fh:
+            for row in csv.DictReader(fh):
+                step = row.get("time/total_timesteps")
+                if not step:
+                    continue
+                for key, value in row.items():
+                    if value not in ("", None):
+                        series.setdefault(key, []).append((float(step), float(value)))
+    return {k: sorted(v) for k, v in series.items()}
 
 
 def plot_runs(run_dirs: list[Path], out: Path, labels: list[str] | None = None) -> Path:

@@ -67,7 +67,8 @@ def train(config: TrainConfig, log_root: str | Path = "logs", run_dir: Path | No
           resume: bool = False, progress_bar: bool = True, verbose: bool = True) -> Path:
     """Train (or resume) one run and return its folder.
 
-    The folder holds ``config.yml``, ``progress.csv``, TensorBoard events, ``checkpoints/``
+    The folder holds ``config.yml``, ``progress.csv`` (after a resume, earlier segments are
+    ``progress.until-<steps>.csv``; :func:`sb3_mafcoa.plotting.read_progress` joins them), TensorBoard events, ``checkpoints/``
     (periodic, ``last.zip``), ``best_model.zip`` (periodic evaluation), ``evaluations.json`` and,
     at the end, ``<scenario>.zip`` and ``final_eval.{json,md}``. Ctrl-C saves
     ``checkpoints/last.zip`` and re-raises ``KeyboardInterrupt``; ``resume=True`` continues from
@@ -95,6 +96,10 @@ def train(config: TrainConfig, log_root: str | Path = "logs", run_dir: Path | No
         if config.normalize_reward and stats.is_file():
             env = VecNormalize.load(str(stats), env.venv)
         model = PPO.load(run_dir / "checkpoints" / "last.zip", env=env, device="cpu")
+        # SB3's CSV logger truncates progress.csv: keep the earlier segment beside it
+        old = run_dir / "progress.csv"
+        if old.is_file():
+            old.rename(run_dir / f"progress.until-{model.num_timesteps}.csv")
     else:
         model = build_model(config, env)
     model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))

@@ -147,7 +147,7 @@ class FormationEnv(ParallelEnv):
         self._move_agents(act)
         self._move_obstacles()
         self._move_centre()
-        self.action_history = np.roll(self.action_history, -1, axis=1)
+        self.action_history[:, :-1] = self.action_history[:, 1:].copy()
         self.action_history[:, -1] = act
         self.steps += 1
 
@@ -200,6 +200,10 @@ class FormationEnv(ParallelEnv):
             raise ValueError(f"no action given for live agents {missing}")
         act = np.empty(len(self.possible_agents), dtype=np.int64)
         for a, value in actions.items():
+            if type(value) is int or isinstance(value, np.integer):  # fast path
+                if 0 <= value < N_ACTIONS:
+                    act[self._index[a]] = value
+                    continue
             v = np.asarray(value)
             if v.shape not in ((), (1,)) or not np.issubdtype(v.dtype, np.integer):
                 raise ValueError(
@@ -251,12 +255,14 @@ class FormationEnv(ParallelEnv):
     def _collisions(self) -> tuple[np.ndarray, np.ndarray]:
         """Per agent: obstacles and teammates it overlaps now."""
         r = self.config.agent_radius
-        d_aa = np.linalg.norm(self.pos[:, None] - self.pos[None], axis=-1)
+        diff = self.pos[:, None] - self.pos[None]
+        d_aa = np.einsum("ijk,ijk->ij", diff, diff)  # squared distances
         np.fill_diagonal(d_aa, np.inf)
-        hit_agent = (d_aa < 2 * r).sum(axis=1)
+        hit_agent = (d_aa < (2 * r) ** 2).sum(axis=1)
         if self.obstacle_pos.shape[0]:
-            d_ao = np.linalg.norm(self.pos[:, None] - self.obstacle_pos[None], axis=-1)
-            hit_obstacle = (d_ao < r + self.obstacle_radius[None]).sum(axis=1)
+            diff = self.pos[:, None] - self.obstacle_pos[None]
+            d_ao = np.einsum("ijk,ijk->ij", diff, diff)
+            hit_obstacle = (d_ao < (r + self.obstacle_radius[None]) ** 2).sum(axis=1)
         else:
             hit_obstacle = np.zeros(len(self.pos), dtype=np.int64)
         return hit_obstacle, hit_agent
@@ -308,7 +314,7 @@ class FormationEnv(ParallelEnv):
         if k == 0:
             return feats, mask
         rel = self.obstacle_pos[None] - self.pos[:, None]  # (n, k, 2)
-        centre_dist = np.linalg.norm(rel, axis=-1)
+        centre_dist = np.sqrt(np.einsum("nkc,nkc->nk", rel, rel))
         sensed = centre_dist - self.obstacle_radius[None] <= cfg.sensing_range
         key = np.where(sensed, centre_dist, np.inf)
         closest = np.argsort(key, axis=1, kind="stable")[:, :m]  # (n, min(k, m)) closest first

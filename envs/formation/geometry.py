@@ -43,8 +43,9 @@ def assign_vertices(
         raise ValueError(f"rotation={rotation!r}: allowed ('best', 'anchor', 'fixed')")
     angles = anchors[:, None] + 2.0 * np.pi * np.arange(n)[None, :] / n  # (A, n)
     verts = centre + radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (A, n, 2)
-    cost = np.linalg.norm(positions[None, :, None, :] - verts[:, None, :, :], axis=-1)  # (A, N, n)
-    best_total, best = np.inf, None
+    diff = positions[None, :, None, :] - verts[:, None, :, :]
+    cost = np.sqrt(np.einsum("anvk,anvk->anv", diff, diff))  # (A, N, n)
+    best_total, best = np.inf, (0, np.arange(n))
     for a in range(cost.shape[0]):
         rows, cols = linear_sum_assignment(cost[a])
         total = cost[a, rows, cols].sum()
@@ -64,7 +65,8 @@ def knn_adjacency(positions: np.ndarray, k: int, comm_range: float | None = None
     n = positions.shape[0]
     adj = np.eye(n, dtype=bool)
     if n > 1 and k > 0:
-        dist = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
+        diff = positions[:, None, :] - positions[None, :, :]
+        dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
         np.fill_diagonal(dist, np.inf)
         nearest = np.argsort(dist, axis=1, kind="stable")[:, :k]
         link = np.zeros((n, n), dtype=bool)

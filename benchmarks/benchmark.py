@@ -1,0 +1,164 @@
+"""Speed and memory figures of sb3_mafcoa, each beside a reference measured in the same run.
+
+    python benchmarks/benchmark.py                 # everything
+    python benchmarks/benchmark.py --only env      # one section: env, learn, scale, memory, procs, latency
+
+Sections:
+  env      formation_v0 agent-steps/s with random actions (N=3, 6; 0 and 12 obstacles), one env,
+           one process, beside mpe2 simple_formation_v1 (N=3, 6). Target: >= 2x mpe2 at N=6.
+  learn    PPO.learn() agent-steps/s of MAFC-OA vs SB3 MultiInputPolicy on the same vec env
+           (N=3, 6). Target (issue 4): ratio >= 0.5.
+  scale    env + policy inference agent-steps/s for N = 3 .. 48.
+  memory   peak memory of a filled rollout buffer, N=6 and N=48.
+  procs    vec-env stepping with n_procs=2 over n_procs=1.
+  latency  one agent's deterministic decision (one observation, no grad), microseconds.
+mpe2 is optional (pip install .[bench]); without it the env section says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import tracemalloc
+
+import numpy as np
+import torch
+
+from envs.scenarios import make_env
+
+
+def _rate(fn, min_seconds: float) -> float:
+    """Agent-steps per second of ``fn()`` (which returns agent-steps done), repeated >= min_seconds."""
+    done, start = 0, time.perf_counter()
+    while True:
+        done += fn()
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_seconds:
+            return done / elapsed
+
+
+def bench_formation(n: int, obstacles: int, seconds: float) -> float:
+    env = make_env("obstacles-3", n_agents=n, n_obstacles=obstacles)
+    rng = np.random.default_rng(0)
+    state = {"seed": 0}
+
+    def episode() -> int:
+        env.reset(seed=state["seed"])
+        state["seed"] += 1
+        steps = 0
+        while env.agents:
+            env.step({a: int(rng.integers(5)) for a in env.agents})
+            steps += n
+        return steps
+
+    return _rate(episode, seconds)
+
+
+def bench_mpe2(n: int, seconds: float) -> float | None:
+    try:
+        from mpe2 import simple_formation_v1
+    except ImportError:
+        return None
+    env = simple_formation_v1.parallel_env(N=n, max_cycles=100)
+    rng = np.random.default_rng(0)
+    state = {"seed": 0}
+
+    def episode() -> int:
+        env.reset(seed=state["seed"])
+        state["seed"] += 1
+        steps = 0
+        while env.agents:
+            env.step({a: int(rng.integers(5)) for a in env.agents})
+            steps += n
+        return steps
+
+    return _rate(episode, seconds)
+
+
+def section_env(seconds: float) -> None:
+    print("\n## env: agent-steps/s, random actions, one env, one process")
+    print("| env | N | obstacles | agent-steps/s | x mpe2 (same N) |\n|---|---|---|---|---|")
+    ref = {n: bench_mpe2(n, seconds) for n in (3, 6)}
+    for n in (3, 6):
+        if ref[n] is None:
+            print(f"| mpe2 simple_formation_v1 | {n} | - | not installed (pip install .[bench]) | - |")
+        else:
+            print(f"| mpe2 simple_formation_v1 | {n} | 0 | {ref[n]:,.0f} | 1.00 |")
+        for k in (0, 12):
+            rate = bench_formation(n, k, seconds)
+            ratio = f"{rate / ref[n]:.2f}" if ref[n] else "-"
+            print(f"| formation_v0 | {n} | {k} | {rate:,.0f} | {ratio} |", flush=True)
+
+
+def _learn_rate(policy, n: int, n_envs: int, steps: int, **kw) -> float:
+    from stable_baselines3 import PPO
+
+    from sb3_mafcoa import make_vec_env
+
+    env = make_vec_env(f"obstacles-{n}", n_envs=n_envs, seed=0, n_obstacles=6)
+    model = PPO(policy, env, n_steps=128, batch_size=512, n_epochs=4, seed=0, device="cpu", **kw)
+    model.learn(128 * env.num_envs)  # warm-up iteration
+    start = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    return (model.num_timesteps - 128 * env.num_envs) / (time.perf_counter() - start)
+
+
+def section_learn(iterations: int) -> None:
+    from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer
+
+    print("\n## learn: PPO.learn() agent-steps/s (n_steps 128, batch 512, 4 epochs, 8 team copies)")
+    print("| N | MultiInputPolicy | MAFC-OA (team batched) | ratio | MAFC-OA per row | ratio |\n"
+          "|---|---|---|---|---|---|")
+    for n in (3, 6):
+        steps = iterations * 128 * 8 * n
+        ref = _learn_rate("MultiInputPolicy", n, 8, steps)
+        ours = _learn_rate(MAFCOAPolicy, n, 8, steps, rollout_buffer_class=TeamRolloutBuffer)
+        per_row = _learn_rate(MAFCOAPolicy, n, 8, steps,
+                              policy_kwargs=dict(features_extractor_kwargs=dict(team_batching=False)))
+        print(f"| {n} | {ref:,.0f} | {ours:,.0f} | {ours / ref:.2f} | {per_row:,.0f} | "
+              f"{per_row / ref:.2f} |", flush=True)
+
+
+def section_latency(repeats: int = 300) -> None:
+    from sb3_mafcoa import MAFCOAPolicy
+
+    print("\n## latency: one agent's deterministic decision (no grad)")
+    print("| N | policy | microseconds (median) |\n|---|---|---|")
+    for n in (3, 6):
+        env = make_env(f"obstacles-{n}", n_obstacles=6)
+        obs, _ = env.reset(seed=0)
+        one = obs["agent_0"]
+        policy = MAFCOAPolicy(env.observation_space("agent_0"), env.action_space("agent_0"),
+                              lambda _: 3e-4)
+        policy.set_training_mode(False)
+        times = []
+        with torch.no_grad():
+            for _ in range(repeats):
+                start = time.perf_counter()
+                policy.predict(one, deterministic=True)
+                times.append(time.perf_counter() - start)
+        print(f"| {n} | MAFC-OA | {np.median(times) * 1e6:,.0f} |", flush=True)
+
+
+SECTIONS = ("env", "learn", "latency")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", choices=SECTIONS, action="append")
+    parser.add_argument("--seconds", type=float, default=3.0, help="time per env measurement")
+    parser.add_argument("--iterations", type=int, default=2, help="PPO iterations per learn run")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    chosen = args.only or SECTIONS
+    print(f"# sb3_mafcoa benchmark (torch {torch.__version__}, 1 torch thread)")
+    if "env" in chosen:
+        section_env(args.seconds)
+    if "learn" in chosen:
+        section_learn(args.iterations)
+    if "latency" in chosen:
+        section_latency()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,147 @@
+"""The command line end to end with a tiny budget, config validation, resume, bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sb3_mafcoa.cli import main
+from sb3_mafcoa.config import ConfigError, load_config
+from sb3_mafcoa.training import train
+
+TINY = ["n_timesteps=1200", "n_envs=2", "ppo.n_steps=100", "ppo.batch_size=60",
+        "ppo.n_epochs=1", "eval_freq=600", "eval_episodes=1", "final_eval_episodes=2",
+        "checkpoint_freq=600",
+        "policy_kwargs={features_extractor_kwargs: {embed_dim: 16, gat_heads: 2, gat_head_dim: 8,"
+        " lstm_dim: 16, action_lstm_dim: 8}}"]
+
+
+def _sets(items):
+    return [x for item in items for x in ("--set", item)]
+
+
+def test_cli_end_to_end(tmp_path, capsys):
+    logs = tmp_path / "logs"
+    assert main(["train", "--algo", "mafcoa", "--scenario", "obstacles-3", "--log-root", str(logs),
+                 "--no-progress", *_sets(TINY)]) == 0
+    run = logs / "mafcoa" / "obstacles-3_1"
+    for name in ("obstacles-3.zip", "best_model.zip", "config.yml", "progress.csv",
+                 "checkpoints/last.zip", "checkpoints/step_600.zip", "final_eval.md"):
+        assert (run / name).is_file(), name
+    assert list(run.glob("events.out.tfevents*"))
+    header = (run / "progress.csv").read_text().splitlines()[0]
+    for key in ("rollout/success_rate", "rollout/min_distance", "rollout/steps_to_form",
+                "rollout/collisions", "train/policy_entropy", "train/value_loss"):
+        assert key in header, key
+    config = yaml.safe_load((run / "config.yml").read_text())
+    assert config["n_timesteps"] == 1200 and config["ppo"]["n_steps"] == 100
+
+    model = str(run / "obstacles-3.zip")
+    out = tmp_path / "eval"
+    assert main(["evaluate", "--model", model, "--episodes", "2", "--obstacles", "1", "3",
+                 "--out", str(out)]) == 0
+    records = json.loads(out.with_suffix(".json").read_text())
+    assert [r["n_obstacles"] for r in records] == [1, 3] and records[0]["episodes"] == 2
+    assert main(["render", "--model", model, "--out", str(tmp_path / "ep.gif"),
+                 "--env", "max_steps=5"]) == 0
+    assert (tmp_path / "ep.gif").stat().st_size > 0
+    table = tmp_path / "table"
+    assert main(["table", "--model", f"mafcoa={model}", "--agents", "3", "--obstacles", "1",
+                 "--episodes", "1", "--out", str(table)]) == 0
+    md = table.with_suffix(".md").read_text()
+    assert "mafcoa (3)" in md and "classical (3)" in md
+    assert main(["plot", str(run), "--out", str(tmp_path / "curves.png")]) == 0
+    assert (tmp_path / "curves.png").stat().st_size > 0
+
+
+def test_classical_controller_evaluates(capsys):
+    assert main(["evaluate", "--scenario", "formation-3", "--episodes", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "| formation-3 | 3 | 0 | 3 | 1.00 |" in out
+
+
+def test_resume_after_interrupt(tmp_path):
+    config = load_config("mafcoa", "formation-3", overrides=TINY + ["n_timesteps=1800"])
+    calls = {"n": 0}
+
+    from sb3_mafcoa import callbacks
+
+    original = callbacks.IndicatorCallback._on_rollout_end
+
+    def interrupt_second_rollout(self):
+        calls["n"] += 1
+        if calls["n"] == 2:  # the second of three rollouts
+            raise KeyboardInterrupt
+        return original(self)
+
+    callbacks.IndicatorCallback._on_rollout_end = interrupt_second_rollout
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            train(config, log_root=tmp_path, progress_bar=False, verbose=False)
+    finally:
+        callbacks.IndicatorCallback._on_rollout_end = original
+    run = tmp_path / "mafcoa" / "formation-3_1"
+    from stable_baselines3 import PPO
+
+    saved = PPO.load(run / "checkpoints" / "last.zip")
+    assert 0 < saved.num_timesteps < 1800
+    assert not (run / "formation-3.zip").exists()
+    train(config, log_root=tmp_path, resume=True, progress_bar=False, verbose=False)
+    final = PPO.load(run / "formation-3.zip")
+    assert final.num_timesteps >= 1800
+    from sb3_mafcoa.plotting import read_progress
+
+    steps = [s for s, _ in read_progress(run)["time/total_timesteps"]]
+    assert steps[0] < saved.num_timesteps < steps[-1]  # both segments kept
+    assert len(list(run.glob("progress.until-*.csv"))) == 1
+
+
+@pytest.mark.parametrize("override,needle", [
+    ("n_timestep=5", "did you mean 'n_timesteps'"),
+    ("ppo.learning_rat=1e-3", "ppo.learning_rat"),
+    ("n_envs=0", "n_envs"),
+    ("env_kwargs={n_agnets: 3}", "n_agnets"),
+    ("novalue", "key=value"),
+])
+def test_config_validation(override, needle):
+    with pytest.raises(ValueError, match=needle):
+        load_config("mafcoa", "formation-3", overrides=[override])
+
+
+def test_config_file_typo(tmp_path):
+    bad = tmp_path / "c.yml"
+    bad.write_text("n_timesteps: 10\nlearning_rate: 0.1\n")
+    with pytest.raises(ConfigError, match="learning_rate"):
+        load_config("mafcoa", "formation-3", config_file=bad)
+
+
+def _run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "sb3_mafcoa", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["train", "--scenario", "formation-9x", "--no-progress"], "unknown scenario"),
+    (["evaluate", "--model", "missing.zip", "--scenario", "formation-3"], "not found"),
+    (["train", "--set", "n_timestep=3"], "did you mean"),
+])
+def test_bad_cli_input_one_line_error(args, needle):
+    proc = _run_cli(*args)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and needle in lines[0]
+
+
+def test_checkpoint_for_other_team_size_cli(tmp_path):
+    from tests.helpers import tiny_ppo
+
+    model = tiny_ppo("obstacles-3")
+    path = Path(tmp_path) / "three.zip"
+    model.save(path)
+    proc = _run_cli("evaluate", "--model", str(path), "--scenario", "obstacles-6", "--episodes", "1")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "checkpoint is for 3 agents, env has 6" in proc.stderr
