@@ -68,6 +68,8 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
     :param action_attention: build the action attention network (h_a for the critic).
     :param obstacle_encoder: ``"lstm"`` (Multi-LSTM, farthest first) or ``"mean"`` (ablation:
         masked mean of per-obstacle embeddings).
+    :param absolute_positions: keep the absolute positions in the node features (with
+        ``"edge"``/``"frame"`` the relative geometry is there anyway; False zeroes them).
     :param use_graph: False (ablation) replaces the adjacency by self-loops only.
     :param team_batching: allow computing each team once (off: always per row).
     """
@@ -76,7 +78,8 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
                  gat_head_dim: int = 16, n_gat_layers: int = 3, action_lstm_dim: int = 32,
                  lstm_dim: int = 64, relative_positions: str = "edge",
                  action_attention: bool = True, obstacle_encoder: str = "lstm",
-                 use_graph: bool = True, team_batching: bool = True) -> None:
+                 absolute_positions: bool = True, use_graph: bool = True,
+                 team_batching: bool = True) -> None:
         n, f, _, _, of = check_team_space(observation_space)
         for name, value in (("embed_dim", embed_dim), ("gat_heads", gat_heads),
                             ("gat_head_dim", gat_head_dim), ("action_lstm_dim", action_lstm_dim),
@@ -94,6 +97,7 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
         self.n_agents = n
         self.actor_dim = actor_dim
         self.relative_positions = relative_positions
+        self.absolute_positions = absolute_positions
         self.use_graph = use_graph
         self.team_batching = team_batching
         self.action_attention = action_attention
@@ -151,7 +155,10 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
         if self.relative_positions == "edge":
             pos = team[..., 0:2]
             edge_attr = pos.unsqueeze(1) - pos.unsqueeze(2)  # [b, i, j] = p_j - p_i
-        h_s = self.observation_gat(self.mlp1(team), adj, edge_attr)
+        nodes = team
+        if not self.absolute_positions and self.relative_positions != "frame":
+            nodes = torch.cat([torch.zeros_like(team[..., 0:2]), team[..., 2:]], dim=-1)
+        h_s = self.observation_gat(self.mlp1(nodes), adj, edge_attr)
         if actions is None:
             return h_s
         b, n, h, a = actions.shape
