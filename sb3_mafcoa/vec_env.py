@@ -6,8 +6,14 @@ SuperSuit's own SB3 wrapper (3.11) has three traps that :class:`TeamVecEnv` mend
   here ``seed`` stores the seed and the next ``reset`` applies it (copy i gets ``seed + i``).
 * time-limit truncations never set ``infos[i]["TimeLimit.truncated"]``, so SB3 treated them as
   terminal (no bootstrap); here it is set for truncated, non-terminated rows.
-* env copies are cloudpickled clones sharing one random state; here every copy is reseeded
-  from the base seed before its first episode.
+* env copies are cloudpickled clones sharing one random state (and with ``num_cpus > 1`` the
+  seeds SuperSuit hands out overlap: worker w's copy j gets ``seed + w + j``); here each copy
+  is built with its own index g and reseeds itself with ``seed + g``, passed through the reset
+  ``options``, so 1 and n processes give the same episodes.
+
+The copies are stepped by SuperSuit's own ``MakeCPUAsyncConstructor`` (what
+``concat_vec_envs_v1`` calls) over :func:`supersuit.pettingzoo_env_to_vec_env_v1` envs; we pass it
+one distinct factory per copy instead of clones of one env.
 """
 
 from __future__ import annotations
@@ -15,9 +21,13 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import functools
+
 import numpy as np
 import supersuit as ss
 from pettingzoo import ParallelEnv
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+from supersuit.vector import MakeCPUAsyncConstructor
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
@@ -26,6 +36,28 @@ from envs.scenarios import make_env
 #: episode-end info keys VecMonitor copies into each episode record
 EPISODE_INFO_KEYS = ("success", "min_distance", "steps_to_form", "collisions_obstacle",
                      "collisions_agent")
+
+
+SEED_OPTION = "team_vec_seed"
+
+
+class SeededCopy(BaseParallelWrapper):
+    """Env copy g of a vec env: a reset whose options carry :data:`SEED_OPTION` = S reseeds it
+    with S + g (other resets pass through)."""
+
+    def __init__(self, env: ParallelEnv, copy_index: int) -> None:
+        super().__init__(env)
+        self.copy_index = copy_index
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if options and SEED_OPTION in options:
+            seed = int(options[SEED_OPTION]) + self.copy_index
+            options = {k: v for k, v in options.items() if k != SEED_OPTION} or None
+        return self.env.reset(seed=seed, options=options)
+
+
+def _make_copy(factory: Callable[[], ParallelEnv], copy_index: int):
+    return ss.pettingzoo_env_to_vec_env_v1(SeededCopy(factory(), copy_index))
 
 
 class TeamVecEnv(VecEnv):
@@ -58,7 +90,8 @@ class TeamVecEnv(VecEnv):
 
     def reset(self):  # type: ignore[override]
         seed, self._pending_seed = self._pending_seed, None
-        obs, infos = self.venv.reset(seed=seed)
+        options = None if seed is None else {SEED_OPTION: seed}
+        obs, infos = self.venv.reset(options=options)
         self.reset_infos = list(infos)
         return obs
 
@@ -120,17 +153,19 @@ def make_vec_env(env: str | Callable[..., ParallelEnv], n_envs: int = 8, seed: i
     if not isinstance(n_procs, int) or not 1 <= n_procs <= n_envs:
         raise ValueError(f"n_procs={n_procs!r}: allowed [1, n_envs={n_envs}]")
     if isinstance(env, str):
-        par_env = make_env(env, **env_kwargs)
+        factory = functools.partial(make_env, env, **env_kwargs)
     elif callable(env):
-        par_env = env(**env_kwargs)
+        factory = functools.partial(env, **env_kwargs)
     else:
         raise ValueError(f"env={env!r}: give a scenario name or a ParallelEnv factory")
-    if not isinstance(par_env, ParallelEnv):
-        raise ValueError(f"the env factory returned {type(par_env).__name__}, not a ParallelEnv")
-    n_agents = len(par_env.possible_agents)
-    markov = ss.pettingzoo_env_to_vec_env_v1(par_env)
-    venv = ss.concat_vec_envs_v1(markov, n_envs, num_cpus=n_procs if n_procs > 1 else 0,
-                                 base_class="gymnasium")
+    probe = factory()
+    if not isinstance(probe, ParallelEnv):
+        raise ValueError(f"the env factory returned {type(probe).__name__}, not a ParallelEnv")
+    n_agents = len(probe.possible_agents)
+    markov = ss.pettingzoo_env_to_vec_env_v1(probe)  # checks identical per-agent spaces
+    copies = [functools.partial(_make_copy, factory, g) for g in range(n_envs)]
+    venv = MakeCPUAsyncConstructor(n_procs if n_procs > 1 else 0)(
+        copies, markov.observation_space, markov.action_space)
     vec: VecEnv = TeamVecEnv(venv, n_agents=n_agents, n_teams=n_envs, seed=seed)
     if monitor:
         vec = VecMonitor(vec, info_keywords=EPISODE_INFO_KEYS)

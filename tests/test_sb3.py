@@ -69,7 +69,7 @@ def test_truncation_sets_time_limit_and_terminal_observation():
 def test_success_termination_is_not_marked_truncated():
     env = make_vec_env("formation-3", n_envs=1, seed=0, monitor=False)
     env.reset()
-    inner = env.venv.vec_envs[0].par_env
+    inner = env.venv.vec_envs[0].par_env.unwrapped
     inner.arc = inner.path.length
     inner.centre = inner.path.target.copy()
     from envs.formation.geometry import assign_vertices
@@ -214,3 +214,34 @@ def test_bad_vec_env_arguments():
         make_vec_env("formation-x")
     with pytest.raises(ValueError, match="n_procs"):
         make_vec_env("formation-3", n_envs=2, n_procs=3)
+
+
+def test_two_processes_step_the_same_episodes_as_one():
+    one = make_vec_env("obstacles-3", n_envs=4, seed=2)
+    two = make_vec_env("obstacles-3", n_envs=4, seed=2, n_procs=2)
+    try:
+        a, b = one.reset(), two.reset()
+        rng = np.random.default_rng(0)
+        for _ in range(105):  # crosses an auto-reset
+            actions = rng.integers(0, 5, one.num_envs)
+            a, ra, da, _ = one.step(actions)
+            b, rb, db, _ = two.step(actions)
+            np.testing.assert_array_equal(ra, rb)
+            np.testing.assert_array_equal(da, db)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+    finally:
+        two.close()
+
+
+def test_ppo_learns_on_two_processes():
+    from sb3_mafcoa import TeamRolloutBuffer
+
+    env = make_vec_env("formation-3", n_envs=2, seed=0, n_procs=2)
+    try:
+        model = PPO(MAFCOAPolicy, env, n_steps=16, batch_size=24, n_epochs=1, seed=0,
+                    rollout_buffer_class=TeamRolloutBuffer, device="cpu")
+        model.learn(16 * 6)
+        assert model.num_timesteps == 96
+    finally:
+        env.close()
