@@ -119,6 +119,80 @@ def section_learn(iterations: int) -> None:
               f"{per_row / ref:.2f} |", flush=True)
 
 
+def _inference_rate(n: int, ego: int | None, seconds: float) -> float:
+    from sb3_mafcoa import MAFCOAPolicy, make_vec_env
+
+    env = make_vec_env(f"obstacles-{n}", n_envs=2, seed=0, n_obstacles=6, ego_nodes=ego)
+    policy = MAFCOAPolicy(env.observation_space, env.action_space, lambda _: 3e-4)
+    policy.set_training_mode(False)
+    state = {"obs": env.reset()}
+
+    def chunk() -> int:
+        for _ in range(10):
+            actions, _ = policy.predict(state["obs"], deterministic=False)
+            state["obs"], *_ = env.step(actions)
+        return 10 * env.num_envs
+
+    return _rate(chunk, seconds)
+
+
+def section_scale(seconds: float) -> None:
+    print("\n## scale: env + policy inference agent-steps/s (2 team copies, 6 obstacles)")
+    print("| N | whole team | ego subgraph (12 nodes) | ego per-agent-step cost / N=6 ego |\n"
+          "|---|---|---|---|")
+    ref = None
+    for n in (3, 6, 12, 24, 48):
+        full = _inference_rate(n, None, seconds) if n <= 24 else None
+        ego = _inference_rate(n, 12, seconds)
+        if n == 6:
+            ref = ego
+        cost = f"{ref / ego:.2f}" if ref else "-"
+        print(f"| {n} | {f'{full:,.0f}' if full else 'skipped'} | {ego:,.0f} | {cost} |", flush=True)
+
+
+def _buffer_bytes(n: int, ego: int | None) -> int:
+    from stable_baselines3.common.buffers import DictRolloutBuffer
+
+    env = make_env(f"obstacles-{n}", ego_nodes=ego)
+    tracemalloc.start()
+    buffer = DictRolloutBuffer(128, env.observation_space("agent_0"), env.action_space("agent_0"),
+                               n_envs=8 * n)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    del buffer
+    return peak
+
+
+def section_memory() -> None:
+    print("\n## memory: peak allocation of a rollout buffer (n_steps 128, 8 team copies)")
+    print("| N | observation | MiB | bytes per agent-step |\n|---|---|---|---|")
+    for n, ego in ((6, None), (48, None), (48, 12)):
+        peak = _buffer_bytes(n, ego)
+        label = "whole team" if ego is None else f"ego subgraph ({ego} nodes)"
+        print(f"| {n} | {label} | {peak / 2**20:,.1f} | {peak / (128 * 8 * n):,.0f} |", flush=True)
+
+
+def section_procs(seconds: float) -> None:
+    from sb3_mafcoa import make_vec_env
+
+    print("\n## procs: vec-env stepping (8 copies of obstacles-6, 12 obstacles, random actions)")
+    print("| n_procs | agent-steps/s | speed-up |\n|---|---|---|")
+    rates = {}
+    for procs in (1, 2):
+        env = make_vec_env("obstacles-6", n_envs=8, seed=0, n_obstacles=12, n_procs=procs)
+        env.reset()
+        rng = np.random.default_rng(0)
+
+        def chunk() -> int:
+            for _ in range(10):
+                env.step(rng.integers(0, 5, env.num_envs))
+            return 10 * env.num_envs
+
+        rates[procs] = _rate(chunk, seconds)
+        env.close()
+        print(f"| {procs} | {rates[procs]:,.0f} | {rates[procs] / rates[1]:.2f} |", flush=True)
+
+
 def section_latency(repeats: int = 300) -> None:
     from sb3_mafcoa import MAFCOAPolicy
 
@@ -140,7 +214,7 @@ def section_latency(repeats: int = 300) -> None:
         print(f"| {n} | MAFC-OA | {np.median(times) * 1e6:,.0f} |", flush=True)
 
 
-SECTIONS = ("env", "learn", "latency")
+SECTIONS = ("env", "learn", "scale", "memory", "procs", "latency")
 
 
 def main() -> None:
@@ -156,6 +230,12 @@ def main() -> None:
         section_env(args.seconds)
     if "learn" in chosen:
         section_learn(args.iterations)
+    if "scale" in chosen:
+        section_scale(args.seconds)
+    if "memory" in chosen:
+        section_memory()
+    if "procs" in chosen:
+        section_procs(args.seconds)
     if "latency" in chosen:
         section_latency()
 

@@ -43,6 +43,9 @@ class PotentialFieldController:
     def __init__(self, config: FormationConfig, obstacle_margin: float = 0.1,
                  obstacle_weight: float = 1.0, agent_margin: float = 0.05,
                  agent_weight: float = 0.5) -> None:
+        if config.ego_nodes is not None:
+            raise ValueError("PotentialFieldController needs whole-team observations "
+                             "(ego_nodes=None): the vertex assignment uses every agent")
         self.config = config
         self.obstacle_margin = obstacle_margin
         self.obstacle_weight = obstacle_weight

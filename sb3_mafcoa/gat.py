@@ -57,8 +57,9 @@ class EdgeDenseGATConv(DenseGATConv):
                  + (u * self.att_edge).sum(-1))  # [B, N(i), N(j), H]
         alpha = F.leaky_relu(alpha, self.negative_slope)
         alpha = alpha.masked_fill(adj.unsqueeze(-1) == 0, float("-inf")).softmax(dim=2)
-        out = torch.einsum("bijh,bjhc->bihc", alpha, h) + torch.einsum("bijh,bijhc->bihc", alpha, u)
-        return out.reshape(B, N, H * C) + self.bias
+        nodes = torch.matmul(alpha.permute(0, 3, 1, 2), h.transpose(1, 2)).transpose(1, 2)
+        edges = (alpha.unsqueeze(-1) * u).sum(dim=2)  # [B, N, H, C]
+        return (nodes + edges).reshape(B, N, H * C) + self.bias
 
 
 class GraphAttentionNetwork(nn.Module):

@@ -87,6 +87,11 @@ class MAFCOAPolicy(MultiInputActorCriticPolicy):
         self.mlp_extractor = ActorCriticSplit(actor_dim, self.features_dim, self.net_arch,
                                               self.activation_fn).to(self.device)
 
+    def set_training_mode(self, mode: bool) -> None:
+        # SB3 calls this on every predict(); walking the module tree each time costs ~0.7 ms.
+        if self.training != mode:
+            super().set_training_mode(mode)
+
     def action_logits(self, obs: dict[str, Tensor]) -> Tensor:
         """Per-agent action logits ``(B, 5)`` (for tests and analysis)."""
         features = self.extract_features(obs)

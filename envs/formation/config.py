@@ -71,6 +71,11 @@ class FormationConfig:
         None means min(2, N - 1). Allowed [1, N - 1] (0 for a lone agent).
     :param comm_range: if set, links longer than this are dropped.
     :param action_history: H, the number of past actions in ``team_actions``.
+    :param ego_nodes: if set, each agent observes its ego-centric subgraph instead of the whole
+        team: the agents within ``ego_hops`` hops (itself first), capped at ``ego_nodes`` rows,
+        zero padded (padding rows are isolated nodes). Observation size then no longer grows with
+        N, and one policy serves every team size.
+    :param ego_hops: hops kept in the ego-centric subgraph (3 = the GAT's receptive field).
     :param max_steps: episode length before truncation.
     :param step_size: displacement of one kinematic action (and the MPE top speed per step).
     :param centre_speed: distance the formation centre travels per step.
@@ -101,6 +106,8 @@ class FormationConfig:
     k_neighbors: int | None = None
     comm_range: float | None = None
     action_history: int = 4
+    ego_nodes: int | None = None
+    ego_hops: int = 3
     max_steps: int = 100
     step_size: float = 0.1
     centre_speed: float = 0.02
@@ -150,7 +157,11 @@ class FormationConfig:
         _check_range("k_neighbors", self.k_neighbors, min(1, self.n_agents - 1), self.n_agents - 1)
         if self.comm_range is not None:
             _check_range("comm_range", self.comm_range, 0.0, low_open=True)
-        for name in ("action_history", "max_steps", "render_size"):
+        if self.ego_nodes is not None:
+            if isinstance(self.ego_nodes, bool) or not isinstance(self.ego_nodes, int):
+                raise ValueError(f"ego_nodes={self.ego_nodes!r}: must be an integer >= 1 or None")
+            _check_range("ego_nodes", self.ego_nodes, 1)
+        for name in ("action_history", "max_steps", "render_size", "ego_hops"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"{name}={value!r}: must be an integer >= 1")
@@ -168,6 +179,11 @@ class FormationConfig:
         _check_range("success_tol", self.success_tol, 0.0, low_open=True)
         for name in ("collision_penalty", "success_bonus", "progress_coef", "individual_coef"):
             _check_range(name, getattr(self, name), 0.0)
+
+    @property
+    def team_rows(self) -> int:
+        """Rows of the team arrays in an observation: N, or ``ego_nodes`` with the ego option."""
+        return self.n_agents if self.ego_nodes is None else self.ego_nodes
 
     @property
     def box_half_width(self) -> float:

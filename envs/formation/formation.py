@@ -12,7 +12,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from envs.formation.config import FormationConfig
-from envs.formation.geometry import CentrePath, assign_vertices, knn_adjacency
+from envs.formation.geometry import CentrePath, assign_vertices, ego_subgraphs, knn_adjacency
 
 N_ACTIONS = 5
 #: unit displacement of each discrete action: stay, -x, +x, -y, +y (MPE order)
@@ -47,12 +47,12 @@ class FormationEnv(ParallelEnv):
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._action_space = spaces.Discrete(N_ACTIONS)
-        m, h = config.max_obstacles, config.action_history
+        m, h, rows = config.max_obstacles, config.action_history, config.team_rows
         self._obs_space = spaces.Dict({
-            "agent_index": spaces.Discrete(n),
-            "team_obs": spaces.Box(-OBS_BOUND, OBS_BOUND, (n, TEAM_OBS_FEATURES), np.float32),
-            "adjacency": spaces.Box(0.0, 1.0, (n, n), np.float32),
-            "team_actions": spaces.Box(0.0, 1.0, (n, h, N_ACTIONS), np.float32),
+            "agent_index": spaces.Discrete(rows),
+            "team_obs": spaces.Box(-OBS_BOUND, OBS_BOUND, (rows, TEAM_OBS_FEATURES), np.float32),
+            "adjacency": spaces.Box(0.0, 1.0, (rows, rows), np.float32),
+            "team_actions": spaces.Box(0.0, 1.0, (rows, h, N_ACTIONS), np.float32),
             "obstacles": spaces.Box(-OBS_BOUND, OBS_BOUND, (m, OBSTACLE_FEATURES), np.float32),
             "obstacle_mask": spaces.Box(0.0, 1.0, (m,), np.float32),
         })
@@ -291,12 +291,35 @@ class FormationEnv(ParallelEnv):
         valid = hist >= 0
         onehot[valid, hist[valid]] = 1.0
         obstacles, mask = self._sensed_obstacles()
+        if cfg.ego_nodes is not None:
+            return self._ego_observations(team, adjacency, onehot, obstacles, mask)
         return {
             a: {
                 "agent_index": i,
                 "team_obs": team,
                 "adjacency": adjacency,
                 "team_actions": onehot,
+                "obstacles": obstacles[i],
+                "obstacle_mask": mask[i],
+            }
+            for i, a in enumerate(self.agents)
+        }
+
+    def _ego_observations(self, team, adjacency, onehot, obstacles, mask):
+        """Per agent: its ego-centric subgraph (itself at row 0), padded to ``ego_nodes``."""
+        cfg = self.config
+        nodes, valid = ego_subgraphs(adjacency, self.pos, cfg.ego_hops, cfg.ego_nodes)
+        v = valid.astype(np.float32)
+        ego_team = team[nodes] * v[..., None]
+        ego_actions = onehot[nodes] * v[..., None, None]
+        ego_adj = adjacency[nodes[:, :, None], nodes[:, None, :]] * v[:, :, None] * v[:, None, :]
+        ego_adj[:, np.arange(cfg.ego_nodes), np.arange(cfg.ego_nodes)] = 1.0  # padding isolated
+        return {
+            a: {
+                "agent_index": 0,
+                "team_obs": ego_team[i],
+                "adjacency": ego_adj[i],
+                "team_actions": ego_actions[i],
                 "obstacles": obstacles[i],
                 "obstacle_mask": mask[i],
             }

@@ -77,20 +77,43 @@ def knn_adjacency(positions: np.ndarray, k: int, comm_range: float | None = None
     return adj.astype(np.float32)
 
 
-def hop_distances(adjacency: np.ndarray) -> np.ndarray:
-    """All-pairs hop counts ``(N, N)`` of a graph (``inf`` where unreachable), by BFS on matrices."""
+def hop_distances(adjacency: np.ndarray, max_hops: int | None = None) -> np.ndarray:
+    """All-pairs hop counts ``(N, N)`` of a graph (``inf`` where unreachable or beyond
+    ``max_hops``), by breadth-first search on boolean matrices."""
     n = adjacency.shape[0]
-    reach = adjacency > 0
+    step = (adjacency > 0).astype(np.float32)
     hops = np.full((n, n), np.inf)
     np.fill_diagonal(hops, 0)
-    frontier = np.eye(n, dtype=bool)
-    for h in range(1, n):
-        frontier = (frontier.astype(np.int64) @ reach.astype(np.int64) > 0) & np.isinf(hops)
-        if not frontier.any():
+    reached = np.eye(n, dtype=np.float32)
+    for h in range(1, (n if max_hops is None else max_hops) + 1):
+        new = (reached @ step > 0) & np.isinf(hops)
+        if not new.any():
             break
-        hops[frontier] = h
-        frontier = np.isfinite(hops)
+        hops[new] = h
+        reached = np.isfinite(hops).astype(np.float32)
     return hops
+
+
+def ego_subgraphs(adjacency: np.ndarray, positions: np.ndarray, hops: int,
+                  max_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each agent's ego-centric subgraph: the nodes within ``hops`` hops, itself first, then by
+    hop count and distance, capped at ``max_nodes``.
+
+    :return: node indices ``(N, max_nodes)`` (0 where padding) and validity ``(N, max_nodes)``.
+    """
+    n = adjacency.shape[0]
+    hop = hop_distances(adjacency, hops)
+    diff = positions[:, None, :] - positions[None, :, :]
+    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    key = np.where(np.isfinite(hop), hop * 100.0 + dist, np.inf)
+    width = min(n, max_nodes)
+    order = np.argsort(key, axis=1, kind="stable")[:, :width]
+    valid = np.isfinite(np.take_along_axis(key, order, axis=1))
+    nodes = np.zeros((n, max_nodes), dtype=np.int64)
+    mask = np.zeros((n, max_nodes), dtype=bool)
+    nodes[:, :width] = np.where(valid, order, 0)
+    mask[:, :width] = valid
+    return nodes, mask
 
 
 class CentrePath:
