@@ -60,6 +60,9 @@ class TrainConfig:
     :param final_eval_episodes: team episodes of the evaluation after training.
     :param final_eval_seed: first seed of that evaluation.
     :param torch_threads: ``torch.set_num_threads`` for the run.
+    :param init_from: a checkpoint whose policy weights start this run (a curriculum step, e.g.
+        formation-3 -> obstacles-3). MAFC-OA's weights do not depend on N, so a checkpoint for
+        another team size also works when the policy sizes match.
     """
 
     algo: str = "mafcoa"
@@ -79,6 +82,7 @@ class TrainConfig:
     final_eval_episodes: int = 100
     final_eval_seed: int = 1000
     torch_threads: int = 1
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
         algo_spec(self.algo)
@@ -94,6 +98,8 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ConfigError(f"{name}={value!r}: must be an integer >= 0")
+        if self.init_from is not None and not Path(self.init_from).is_file():
+            raise ConfigError(f"init_from={self.init_from!r}: checkpoint not found")
         for key in self.ppo:
             if key not in PPO_KEYS:
                 raise ConfigError(f"unknown PPO key ppo.{key}{_hint(key, PPO_KEYS)}")

@@ -102,6 +102,8 @@ def train(config: TrainConfig, log_root: str | Path = "logs", run_dir: Path | No
             old.rename(run_dir / f"progress.until-{model.num_timesteps}.csv")
     else:
         model = build_model(config, env)
+        if config.init_from:
+            init_weights(model, config.init_from)
     model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
 
     saver = CheckpointSaver(run_dir, config.checkpoint_freq)
@@ -138,6 +140,25 @@ def train(config: TrainConfig, log_root: str | Path = "logs", run_dir: Path | No
         print(f"[train] done in {elapsed:.0f}s; model {final}", flush=True)
     env.close()
     return run_dir
+
+
+def init_weights(model: PPO, checkpoint: str | Path) -> None:
+    """Copy a checkpoint's policy weights into ``model`` (shapes must match; names the first
+    mismatch otherwise)."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    from sb3_mafcoa.model_io import checkpoint_spaces
+
+    checkpoint_spaces(checkpoint)  # clear error for a missing or corrupt file
+    _, params, _ = load_from_zip_file(checkpoint, device="cpu")
+    source = params["policy"]
+    target = model.policy.state_dict()
+    for key, value in target.items():
+        if key not in source or source[key].shape != value.shape:
+            got = tuple(source[key].shape) if key in source else "missing"
+            raise ConfigError(f"init_from {checkpoint}: weight {key} is {got}, this policy "
+                              f"needs {tuple(value.shape)} (different policy sizes?)")
+    model.policy.load_state_dict(source)
 
 
 def _yaml_load(path: Path) -> dict[str, Any]:
