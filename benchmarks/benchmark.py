@@ -107,16 +107,20 @@ def section_learn(iterations: int) -> None:
     from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer
 
     print("\n## learn: PPO.learn() agent-steps/s (n_steps 128, batch 512, 4 epochs, 8 team copies)")
-    print("| N | MultiInputPolicy | MAFC-OA (team batched) | ratio | MAFC-OA per row | ratio |\n"
-          "|---|---|---|---|---|---|")
+    print("| N | MultiInputPolicy | MAFC-OA edge, team batched | ratio | MAFC-OA edge, per row "
+          "| ratio | MAFC-OA frame (default) | ratio |\n|---|---|---|---|---|---|---|---|")
     for n in (3, 6):
         steps = iterations * 128 * 8 * n
         ref = _learn_rate("MultiInputPolicy", n, 8, steps)
-        ours = _learn_rate(MAFCOAPolicy, n, 8, steps, rollout_buffer_class=TeamRolloutBuffer)
-        per_row = _learn_rate(MAFCOAPolicy, n, 8, steps,
-                              policy_kwargs=dict(features_extractor_kwargs=dict(team_batching=False)))
-        print(f"| {n} | {ref:,.0f} | {ours:,.0f} | {ours / ref:.2f} | {per_row:,.0f} | "
-              f"{per_row / ref:.2f} |", flush=True)
+        rates = []
+        for kwargs in (dict(relative_positions="edge"),
+                       dict(relative_positions="edge", team_batching=False),
+                       dict(relative_positions="frame")):
+            rates.append(_learn_rate(MAFCOAPolicy, n, 8, steps,
+                                     rollout_buffer_class=TeamRolloutBuffer,
+                                     policy_kwargs=dict(features_extractor_kwargs=kwargs)))
+        cells = " | ".join(f"{r:,.0f} | {r / ref:.2f}" for r in rates)
+        print(f"| {n} | {ref:,.0f} | {cells} |", flush=True)
 
 
 def _inference_rate(n: int, ego: int | None, seconds: float) -> float:

@@ -62,9 +62,10 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
     :param n_gat_layers: GAT layers, i.e. hops of information (paper: 3).
     :param action_lstm_dim: width of the LSTM over each agent's last H actions (§3.2).
     :param lstm_dim: width of the Multi-LSTM over sensed obstacles, h_o (§3.3).
-    :param relative_positions: ``"edge"`` (p_j - p_i as an edge attribute of every GAT layer,
-        one pass per team), ``"frame"`` (team positions taken relative to the receiver before
-        MLP1, one pass per agent) or ``"none"`` (absolute positions only).
+    :param relative_positions: ``"frame"`` (default: team positions taken relative to the
+        receiver before MLP1, one graph pass per agent; it learns formation-3, see
+        docs/experiments.md), ``"edge"`` (p_j - p_i as an edge attribute of every GAT layer, one
+        pass per team: faster, learned far slower here) or ``"none"`` (absolute positions only).
     :param action_attention: build the action attention network (h_a for the critic).
     :param obstacle_encoder: ``"lstm"`` (Multi-LSTM, farthest first) or ``"mean"`` (ablation:
         masked mean of per-obstacle embeddings).
@@ -76,7 +77,7 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
 
     def __init__(self, observation_space: spaces.Dict, embed_dim: int = 64, gat_heads: int = 4,
                  gat_head_dim: int = 16, n_gat_layers: int = 3, action_lstm_dim: int = 32,
-                 lstm_dim: int = 64, relative_positions: str = "edge",
+                 lstm_dim: int = 64, relative_positions: str = "frame",
                  action_attention: bool = True, obstacle_encoder: str = "lstm",
                  absolute_positions: bool = True, use_graph: bool = True,
                  team_batching: bool = True) -> None:
