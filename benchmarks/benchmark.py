@@ -81,7 +81,9 @@ def section_env(seconds: float) -> None:
     ref = {n: bench_mpe2(n, seconds) for n in (3, 6)}
     for n in (3, 6):
         if ref[n] is None:
-            print(f"| mpe2 simple_formation_v1 | {n} | - | not installed (pip install .[bench]) | - |")
+            print(
+                f"| mpe2 simple_formation_v1 | {n} | - | not installed (pip install .[bench]) | - |"
+            )
         else:
             print(f"| mpe2 simple_formation_v1 | {n} | 0 | {ref[n]:,.0f} | 1.00 |")
         for k in (0, 12):
@@ -107,18 +109,29 @@ def section_learn(iterations: int) -> None:
     from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer
 
     print("\n## learn: PPO.learn() agent-steps/s (n_steps 128, batch 512, 4 epochs, 8 team copies)")
-    print("| N | MultiInputPolicy | MAFC-OA edge, team batched | ratio | MAFC-OA edge, per row "
-          "| ratio | MAFC-OA frame (default) | ratio |\n|---|---|---|---|---|---|---|---|")
+    print(
+        "| N | MultiInputPolicy | MAFC-OA edge, team batched | ratio | MAFC-OA edge, per row "
+        "| ratio | MAFC-OA frame (default) | ratio |\n|---|---|---|---|---|---|---|---|"
+    )
     for n in (3, 6):
         steps = iterations * 128 * 8 * n
         ref = _learn_rate("MultiInputPolicy", n, 8, steps)
         rates = []
-        for kwargs in (dict(relative_positions="edge"),
-                       dict(relative_positions="edge", team_batching=False),
-                       dict(relative_positions="frame")):
-            rates.append(_learn_rate(MAFCOAPolicy, n, 8, steps,
-                                     rollout_buffer_class=TeamRolloutBuffer,
-                                     policy_kwargs=dict(features_extractor_kwargs=kwargs)))
+        for kwargs in (
+            dict(relative_positions="edge"),
+            dict(relative_positions="edge", team_batching=False),
+            dict(relative_positions="frame"),
+        ):
+            rates.append(
+                _learn_rate(
+                    MAFCOAPolicy,
+                    n,
+                    8,
+                    steps,
+                    rollout_buffer_class=TeamRolloutBuffer,
+                    policy_kwargs=dict(features_extractor_kwargs=kwargs),
+                )
+            )
         cells = " | ".join(f"{r:,.0f} | {r / ref:.2f}" for r in rates)
         print(f"| {n} | {ref:,.0f} | {cells} |", flush=True)
 
@@ -142,8 +155,10 @@ def _inference_rate(n: int, ego: int | None, seconds: float) -> float:
 
 def section_scale(seconds: float) -> None:
     print("\n## scale: env + policy inference agent-steps/s (2 team copies, 6 obstacles)")
-    print("| N | whole team | ego subgraph (12 nodes) | ego per-agent-step cost / N=6 ego |\n"
-          "|---|---|---|---|")
+    print(
+        "| N | whole team | ego subgraph (12 nodes) | ego per-agent-step cost / N=6 ego |\n"
+        "|---|---|---|---|"
+    )
     ref = None
     for n in (3, 6, 12, 24, 48):
         full = _inference_rate(n, None, seconds) if n <= 24 else None
@@ -151,7 +166,9 @@ def section_scale(seconds: float) -> None:
         if n == 6:
             ref = ego
         cost = f"{ref / ego:.2f}" if ref else "-"
-        print(f"| {n} | {f'{full:,.0f}' if full else 'skipped'} | {ego:,.0f} | {cost} |", flush=True)
+        print(
+            f"| {n} | {f'{full:,.0f}' if full else 'skipped'} | {ego:,.0f} | {cost} |", flush=True
+        )
 
 
 def _buffer_bytes(n: int, ego: int | None) -> int:
@@ -159,8 +176,9 @@ def _buffer_bytes(n: int, ego: int | None) -> int:
 
     env = make_env(f"obstacles-{n}", ego_nodes=ego)
     tracemalloc.start()
-    buffer = DictRolloutBuffer(128, env.observation_space("agent_0"), env.action_space("agent_0"),
-                               n_envs=8 * n)
+    buffer = DictRolloutBuffer(
+        128, env.observation_space("agent_0"), env.action_space("agent_0"), n_envs=8 * n
+    )
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     del buffer
@@ -187,7 +205,7 @@ def section_procs(seconds: float) -> None:
         env.reset()
         rng = np.random.default_rng(0)
 
-        def chunk() -> int:
+        def chunk(env=env, rng=rng) -> int:
             for _ in range(10):
                 env.step(rng.integers(0, 5, env.num_envs))
             return 10 * env.num_envs
@@ -206,8 +224,9 @@ def section_latency(repeats: int = 300) -> None:
         env = make_env(f"obstacles-{n}", n_obstacles=6)
         obs, _ = env.reset(seed=0)
         one = obs["agent_0"]
-        policy = MAFCOAPolicy(env.observation_space("agent_0"), env.action_space("agent_0"),
-                              lambda _: 3e-4)
+        policy = MAFCOAPolicy(
+            env.observation_space("agent_0"), env.action_space("agent_0"), lambda _: 3e-4
+        )
         policy.set_training_mode(False)
         times = []
         with torch.no_grad():

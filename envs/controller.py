@@ -40,20 +40,32 @@ class PotentialFieldController:
     :param agent_weight: strength of teammate repulsion.
     """
 
-    def __init__(self, config: FormationConfig, obstacle_margin: float = 0.1,
-                 obstacle_weight: float = 1.0, agent_margin: float = 0.05,
-                 agent_weight: float = 0.5) -> None:
+    def __init__(
+        self,
+        config: FormationConfig,
+        obstacle_margin: float = 0.1,
+        obstacle_weight: float = 1.0,
+        agent_margin: float = 0.05,
+        agent_weight: float = 0.5,
+    ) -> None:
         if config.ego_nodes is not None:
-            raise ValueError("PotentialFieldController needs whole-team observations "
-                             "(ego_nodes=None): the vertex assignment uses every agent")
+            raise ValueError(
+                "PotentialFieldController needs whole-team observations "
+                "(ego_nodes=None): the vertex assignment uses every agent"
+            )
         self.config = config
         self.obstacle_margin = obstacle_margin
         self.obstacle_weight = obstacle_weight
         self.agent_margin = agent_margin
         self.agent_weight = agent_weight
 
-    def predict(self, observation: dict[str, Any], state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, None]:
+    def predict(
+        self,
+        observation: dict[str, Any],
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
         """Actions for a batch of agent observations (or one agent's), like SB3's ``predict``."""
         obs = {k: np.asarray(v) for k, v in observation.items()}
         single = obs["team_obs"].ndim == 2
@@ -83,8 +95,11 @@ class PotentialFieldController:
         if mask.any():
             rows = obs["obstacles"][b][mask].astype(np.float64)
             o_next = pos[i] + rows[:, 0:2] + (rows[:, 2:4] + vel[i]) * DT
-            clear = (np.linalg.norm(q[:, None] - o_next[None], axis=-1) - rows[None, :, 4]
-                     - cfg.agent_radius)
+            clear = (
+                np.linalg.norm(q[:, None] - o_next[None], axis=-1)
+                - rows[None, :, 4]
+                - cfg.agent_radius
+            )
             push = np.maximum(self.obstacle_margin - clear, 0) / self.obstacle_margin
             cost += self.obstacle_weight * (push + 10.0 * (clear < 0)).sum(axis=1)
         others = np.delete(pos, i, axis=0)

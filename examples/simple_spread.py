@@ -54,13 +54,25 @@ def mean_episode_reward(model: PPO, env_fn, episodes: int, seed: int) -> tuple[f
 
 
 def train(kind: str, timesteps: int, seed: int, n_envs: int) -> tuple[PPO, float]:
-    common = dict(n_steps=128, batch_size=384, n_epochs=4, learning_rate=3e-4, ent_coef=0.01,
-                  seed=seed, device="cpu", verbose=0)
+    common = dict(
+        n_steps=128,
+        batch_size=384,
+        n_epochs=4,
+        learning_rate=3e-4,
+        ent_coef=0.01,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
     if kind == "mafcoa":
         env = make_vec_env(wrapped_env, n_envs=n_envs, seed=seed)
-        model = PPO(MAFCOAPolicy, env, rollout_buffer_class=TeamRolloutBuffer,
-                    policy_kwargs=dict(features_extractor_kwargs=dict(relative_positions="frame")),
-                    **common)
+        model = PPO(
+            MAFCOAPolicy,
+            env,
+            rollout_buffer_class=TeamRolloutBuffer,
+            policy_kwargs=dict(features_extractor_kwargs=dict(relative_positions="frame")),
+            **common,
+        )
     else:
         env = make_vec_env(plain_env, n_envs=n_envs, seed=seed)
         model = PPO("MlpPolicy", env, **common)
@@ -83,10 +95,17 @@ def main() -> None:
     for kind, env_fn in (("mafcoa", wrapped_env), ("mlp", plain_env)):
         model, wall = train(kind, args.timesteps, args.seed, args.n_envs)
         mean, std = mean_episode_reward(model, env_fn, args.episodes, args.eval_seed)
-        results[kind] = {"mean_episode_reward": mean, "std": std, "train_wall_s": wall,
-                         "agent_steps": int(model.num_timesteps)}
-        print(f"{kind}: mean episode reward {mean:.2f} ± {std:.2f} over {args.episodes} "
-              f"episodes (train {wall:.0f}s, {model.num_timesteps} agent-steps)", flush=True)
+        results[kind] = {
+            "mean_episode_reward": mean,
+            "std": std,
+            "train_wall_s": wall,
+            "agent_steps": int(model.num_timesteps),
+        }
+        print(
+            f"{kind}: mean episode reward {mean:.2f} ± {std:.2f} over {args.episodes} "
+            f"episodes (train {wall:.0f}s, {model.num_timesteps} agent-steps)",
+            flush=True,
+        )
     results["settings"] = vars(args)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)

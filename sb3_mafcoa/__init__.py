@@ -8,5 +8,12 @@ from sb3_mafcoa.vec_env import TeamVecEnv, make_vec_env
 
 __version__ = "0.1.0"
 
-__all__ = ["ActorCriticSplit", "MAFCOAExtractor", "MAFCOAPolicy", "TeamRolloutBuffer",
-           "TeamVecEnv", "make_vec_env", "__version__"]
+__all__ = [
+    "ActorCriticSplit",
+    "MAFCOAExtractor",
+    "MAFCOAPolicy",
+    "TeamRolloutBuffer",
+    "TeamVecEnv",
+    "make_vec_env",
+    "__version__",
+]

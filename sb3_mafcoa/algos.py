@@ -7,7 +7,6 @@ from dataclasses import dataclass
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from sb3_mafcoa.baselines import IndependentPolicy, OriginalMethodPolicy
-from sb3_mafcoa.buffers import TeamRolloutBuffer
 from sb3_mafcoa.policies import MAFCOAPolicy
 
 
@@ -32,6 +31,8 @@ CLASSICAL = "classical"
 
 def algo_spec(name: str) -> AlgoSpec:
     if name not in ALGOS:
-        raise ValueError(f"unknown algorithm {name!r}; trainable: {', '.join(ALGOS)}"
-                         f" ({CLASSICAL!r} is evaluated only)")
+        raise ValueError(
+            f"unknown algorithm {name!r}; trainable: {', '.join(ALGOS)}"
+            f" ({CLASSICAL!r} is evaluated only)"
+        )
     return ALGOS[name]

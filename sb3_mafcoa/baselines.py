@@ -39,8 +39,9 @@ class OriginalMethodExtractor(BaseFeaturesExtractor):
     :param rounds: communication rounds (3).
     """
 
-    def __init__(self, observation_space: spaces.Dict, hidden_dim: int = 128,
-                 rounds: int = 3) -> None:
+    def __init__(
+        self, observation_space: spaces.Dict, hidden_dim: int = 128, rounds: int = 3
+    ) -> None:
         n, f, _, _, of = check_team_space(observation_space)
         super().__init__(observation_space, hidden_dim)
         self.n_agents, self.rounds, self.hidden_dim = n, rounds, hidden_dim
@@ -77,7 +78,8 @@ class OriginalMethodExtractor(BaseFeaturesExtractor):
 
         for _ in range(self.rounds):
             scores = torch.einsum("bid,bjd->bij", self.query(h), self.key(h)) / math.sqrt(
-                self.hidden_dim)
+                self.hidden_dim
+            )
             scores = scores.masked_fill(adj == 0, float("-inf")).softmax(dim=-1)
             message = torch.einsum("bij,bjd->bid", scores, self.value(h))
             h = self.update(torch.cat([h, message], dim=-1))
@@ -88,12 +90,22 @@ class OriginalMethodPolicy(MultiInputActorCriticPolicy):
     """Actor-critic on :class:`OriginalMethodExtractor`; heads ``Linear(128,128)+ReLU`` then the
     SB3 action/value layers (marl_transfer's heads). Same arguments as SB3's policies."""
 
-    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Space,
-                 lr_schedule: Schedule, net_arch: Any = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        net_arch: Any = None,
+        **kwargs: Any,
+    ) -> None:
         kwargs.setdefault("features_extractor_class", OriginalMethodExtractor)
-        super().__init__(observation_space, action_space, lr_schedule,
-                         net_arch=dict(pi=[128], vf=[128]) if net_arch is None else net_arch,
-                         **kwargs)
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch=dict(pi=[128], vf=[128]) if net_arch is None else net_arch,
+            **kwargs,
+        )
 
 
 class EgoExtractor(BaseFeaturesExtractor):
@@ -114,7 +126,12 @@ class EgoExtractor(BaseFeaturesExtractor):
 class IndependentPolicy(MultiInputActorCriticPolicy):
     """Independent PPO: SB3's MLP (default ``[64, 64]``) on :class:`EgoExtractor` features."""
 
-    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Space,
-                 lr_schedule: Schedule, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        **kwargs: Any,
+    ) -> None:
         kwargs.setdefault("features_extractor_class", EgoExtractor)
         super().__init__(observation_space, action_space, lr_schedule, **kwargs)

@@ -21,15 +21,23 @@ class TeamRolloutBuffer(DictRolloutBuffer):
     ``n_agents``.
     """
 
-    def __init__(self, buffer_size: int, observation_space: spaces.Dict,
-                 action_space: spaces.Space, *args: Any, n_agents: int | None = None,
-                 **kwargs: Any) -> None:
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Dict,
+        action_space: spaces.Space,
+        *args: Any,
+        n_agents: int | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(buffer_size, observation_space, action_space, *args, **kwargs)
         if n_agents is None:
             n_agents = int(observation_space["adjacency"].shape[0])
         if self.n_envs % n_agents:
-            raise ValueError(f"TeamRolloutBuffer: n_envs={self.n_envs} rows is not a whole number "
-                             f"of teams of n_agents={n_agents}")
+            raise ValueError(
+                f"TeamRolloutBuffer: n_envs={self.n_envs} rows is not a whole number "
+                f"of teams of n_agents={n_agents}"
+            )
         self.n_agents = n_agents
 
     def get(self, batch_size: int | None = None) -> Generator[DictRolloutBufferSamples, None, None]:  # type: ignore[override]

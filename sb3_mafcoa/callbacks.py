@@ -27,11 +27,19 @@ class IndicatorCallback(BaseCallback):
     def _on_rollout_end(self) -> None:
         infos = [e for e in self.model.ep_info_buffer if "success" in e]
         if infos:
-            self.logger.record("rollout/success_rate", float(np.mean([e["success"] for e in infos])))
-            self.logger.record("rollout/min_distance", float(np.mean([e["min_distance"] for e in infos])))
-            self.logger.record("rollout/steps_to_form", float(np.mean([e["steps_to_form"] for e in infos])))
-            self.logger.record("rollout/collisions", float(np.mean(
-                [e["collisions_obstacle"] + e["collisions_agent"] for e in infos])))
+            self.logger.record(
+                "rollout/success_rate", float(np.mean([e["success"] for e in infos]))
+            )
+            self.logger.record(
+                "rollout/min_distance", float(np.mean([e["min_distance"] for e in infos]))
+            )
+            self.logger.record(
+                "rollout/steps_to_form", float(np.mean([e["steps_to_form"] for e in infos]))
+            )
+            self.logger.record(
+                "rollout/collisions",
+                float(np.mean([e["collisions_obstacle"] + e["collisions_agent"] for e in infos])),
+            )
         entropy_loss = self.logger.name_to_value.get("train/entropy_loss")
         if entropy_loss is not None:
             self.logger.record("train/policy_entropy", -float(entropy_loss))
@@ -48,16 +56,25 @@ class PeriodicEvalCallback(BaseCallback):
     :param seed: first episode seed.
     """
 
-    def __init__(self, run_dir: Path, scenario: str, env_kwargs: dict, eval_freq: int,
-                 episodes: int, seed: int) -> None:
+    def __init__(
+        self,
+        run_dir: Path,
+        scenario: str,
+        env_kwargs: dict,
+        eval_freq: int,
+        episodes: int,
+        seed: int,
+    ) -> None:
         super().__init__()
         self.run_dir, self.scenario, self.env_kwargs = run_dir, scenario, env_kwargs
         self.eval_freq, self.episodes, self.seed = eval_freq, episodes, seed
         self.history_path = run_dir / "evaluations.json"
-        self.history: list[dict] = (json.loads(self.history_path.read_text())
-                                    if self.history_path.is_file() else [])
-        self.best = max(((h["success_rate"], h["team_reward"]) for h in self.history),
-                        default=(-1.0, -np.inf))
+        self.history: list[dict] = (
+            json.loads(self.history_path.read_text()) if self.history_path.is_file() else []
+        )
+        self.best = max(
+            ((h["success_rate"], h["team_reward"]) for h in self.history), default=(-1.0, -np.inf)
+        )
         self._next = None
 
     def _on_training_start(self) -> None:
@@ -71,8 +88,9 @@ class PeriodicEvalCallback(BaseCallback):
         return True
 
     def run_eval(self) -> None:
-        summary, _ = evaluate(self.model, self.scenario, self.episodes, self.seed,
-                              **self.env_kwargs)
+        summary, _ = evaluate(
+            self.model, self.scenario, self.episodes, self.seed, **self.env_kwargs
+        )
         record = {"timesteps": int(self.model.num_timesteps), **summary.__dict__}
         self.history.append(record)
         self.history_path.write_text(json.dumps(self.history, indent=1))

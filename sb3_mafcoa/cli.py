@@ -7,6 +7,7 @@ Bad input (unknown scenario, missing or foreign checkpoint, config typo) ends wi
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -14,7 +15,7 @@ from typing import Any
 
 import yaml
 
-from sb3_mafcoa.algos import ALGOS, CLASSICAL
+from sb3_mafcoa.algos import ALGOS
 from sb3_mafcoa.config import ConfigError, load_config
 from sb3_mafcoa.model_io import CheckpointError
 
@@ -62,8 +63,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     from sb3_mafcoa.training import train
 
     config = load_config(args.algo, args.scenario, args.config, args.set)
-    run_dir = train(config, log_root=args.log_root, run_dir=Path(args.run_dir) if args.run_dir
-                    else None, resume=args.resume, progress_bar=not args.no_progress)
+    run_dir = train(
+        config,
+        log_root=args.log_root,
+        run_dir=Path(args.run_dir) if args.run_dir else None,
+        resume=args.resume,
+        progress_bar=not args.no_progress,
+    )
     print((run_dir / "final_eval.md").read_text())
     return 0
 
@@ -83,8 +89,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         summaries.append(summary)
         print(summary.row(), flush=True)
     if args.out:
-        json_path, md_path = write_summaries(summaries, args.out,
-                                             title=f"Evaluation of {args.model or 'classical'}")
+        json_path, md_path = write_summaries(
+            summaries, args.out, title=f"Evaluation of {args.model or 'classical'}"
+        )
         print(f"wrote {json_path} and {md_path}")
     return 0
 
@@ -101,8 +108,10 @@ def cmd_render(args: argparse.Namespace) -> int:
     frames: list = []
     result = run_episode(env, policy, args.seed, frames=frames)
     path = write_gif(frames, args.out)
-    print(f"wrote {path}: success={result.success} min_distance={result.min_distance:.3f} "
-          f"collisions={result.collisions} steps={result.episode_steps}")
+    print(
+        f"wrote {path}: success={result.success} min_distance={result.min_distance:.3f} "
+        f"collisions={result.collisions} steps={result.episode_steps}"
+    )
     return 0
 
 
@@ -115,8 +124,14 @@ def cmd_table(args: argparse.Namespace) -> int:
             raise ConfigError(f"--model {text!r}: expected name=path[,path...]")
         name, paths = text.split("=", 1)
         models[name] = [p for p in paths.split(",") if p]
-    md, json_path = run_table(models, agents=args.agents, obstacles=args.obstacles,
-                              episodes=args.episodes, seed=args.seed, out=args.out)
+    md, json_path = run_table(
+        models,
+        agents=args.agents,
+        obstacles=args.obstacles,
+        episodes=args.episodes,
+        seed=args.seed,
+        out=args.out,
+    )
     print(md)
     print(f"wrote {args.out}.md and {json_path}")
     return 0
@@ -127,6 +142,16 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
     path = plot_runs([Path(r) for r in args.runs], Path(args.out), labels=args.label)
     print(f"wrote {path}")
+    return 0
+
+
+def cmd_ship(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.ship import ship
+
+    entry = ship(
+        args.run, args.model, args.name, args.scenario, _env_kwargs(args.env), args.episodes
+    )
+    print(json.dumps(entry, indent=2))
     return 0
 
 
@@ -147,8 +172,10 @@ def cmd_main(args: argparse.Namespace) -> int:
     frames: list = []
     result = run_episode(env, model, config.final_eval_seed, frames=frames)
     gif = write_gif(frames, run_dir / "episode.gif")
-    print(f"GIF of seed {config.final_eval_seed}: {gif} (success={result.success}); "
-          f"best periodic model: {best if best.is_file() else 'none'}")
+    print(
+        f"GIF of seed {config.final_eval_seed}: {gif} (success={result.success}); "
+        f"best periodic model: {best if best.is_file() else 'none'}"
+    )
     return 0
 
 
@@ -158,9 +185,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def add_train_args(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                       help="config override, e.g. n_timesteps=200000 or ppo.learning_rate=1e-4")
-        p.add_argument("--log-root", default="logs", help="runs go to LOG_ROOT/<algo>/<scenario>_<k>")
+        p.add_argument(
+            "--set",
+            action="append",
+            metavar="KEY=VALUE",
+            help="config override, e.g. n_timesteps=200000 or ppo.learning_rate=1e-4",
+        )
+        p.add_argument(
+            "--log-root", default="logs", help="runs go to LOG_ROOT/<algo>/<scenario>_<k>"
+        )
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     p = sub.add_parser("main", help="train MAFC-OA on the default scenario, evaluate, write a GIF")
@@ -196,8 +229,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("table", help="the paper's Table 1 grid for checkpoints + the controller")
-    p.add_argument("--model", action="append", metavar="NAME=PATH[,PATH]",
-                   help="checkpoints of one algorithm (one per team size)")
+    p.add_argument(
+        "--model",
+        action="append",
+        metavar="NAME=PATH[,PATH]",
+        help="checkpoints of one algorithm (one per team size)",
+    )
     p.add_argument("--agents", type=int, nargs="+", default=[3, 6])
     p.add_argument("--obstacles", type=int, nargs="+", default=[1, 3, 6, 12])
     p.add_argument("--episodes", type=int, default=100)
@@ -210,6 +247,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--label", action="append", help="legend label per run (default: algo)")
     p.add_argument("--out", default="training_curves.png")
     p.set_defaults(func=cmd_plot)
+    p = sub.add_parser("ship", help="copy a run's checkpoint into sb3_mafcoa/checkpoints/")
+    p.add_argument("run", help="run folder")
+    p.add_argument("--model", default="best_model.zip", help="zip inside the run folder")
+    p.add_argument("--name", required=True, help="shipped name, e.g. mafcoa_obstacles-3")
+    p.add_argument("--scenario", help="evaluation scenario (default: the run's)")
+    p.add_argument("--env", action="append", metavar="KEY=VALUE", help="evaluation env override")
+    p.add_argument("--episodes", type=int, default=100)
+    p.set_defaults(func=cmd_ship)
     return parser
 
 

@@ -30,8 +30,17 @@ PPO_DEFAULTS: dict[str, Any] = {
     "vf_coef": 0.5,
     "max_grad_norm": 0.5,
 }
-_PPO_FORBIDDEN = {"policy", "env", "seed", "policy_kwargs", "rollout_buffer_class", "verbose",
-                  "tensorboard_log", "device", "_init_setup_model"}
+_PPO_FORBIDDEN = {
+    "policy",
+    "env",
+    "seed",
+    "policy_kwargs",
+    "rollout_buffer_class",
+    "verbose",
+    "tensorboard_log",
+    "device",
+    "_init_setup_model",
+}
 PPO_KEYS = sorted(set(inspect.signature(PPO.__init__).parameters) - {"self"} - _PPO_FORBIDDEN)
 
 
@@ -89,8 +98,14 @@ class TrainConfig:
         from envs.scenarios import scenario_config
 
         scenario_config(self.scenario, **self.env_kwargs)  # validates name and overrides
-        for name in ("n_timesteps", "n_envs", "n_procs", "eval_episodes", "final_eval_episodes",
-                     "torch_threads"):
+        for name in (
+            "n_timesteps",
+            "n_envs",
+            "n_procs",
+            "eval_episodes",
+            "final_eval_episodes",
+            "torch_threads",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name}={value!r}: must be an integer >= 1")
@@ -127,8 +142,9 @@ def _check_keys(data: dict[str, Any], where: str) -> None:
     names = [f.name for f in dataclasses.fields(TrainConfig)]
     for key in data:
         if key not in names:
-            raise ConfigError(f"unknown key {key!r} in {where}{_hint(key, names)}; "
-                              f"accepted: {', '.join(names)}")
+            raise ConfigError(
+                f"unknown key {key!r} in {where}{_hint(key, names)}; accepted: {', '.join(names)}"
+            )
 
 
 def shipped_config_path(algo: str, scenario: str) -> Path | None:
@@ -149,8 +165,12 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     return key.strip().split("."), yaml.safe_load(value)
 
 
-def load_config(algo: str, scenario: str, config_file: str | Path | None = None,
-                overrides: list[str] | None = None) -> TrainConfig:
+def load_config(
+    algo: str,
+    scenario: str,
+    config_file: str | Path | None = None,
+    overrides: list[str] | None = None,
+) -> TrainConfig:
     """Defaults <- shipped YAML (or ``config_file``) <- ``overrides`` (``key=value``)."""
     path = Path(config_file) if config_file else shipped_config_path(algo, scenario)
     data: dict[str, Any] = {}

@@ -16,9 +16,13 @@ from envs.scenarios import make_env
 
 
 class Predictor(Protocol):
-    def predict(self, observation: dict[str, np.ndarray], state: Any = None,
-                episode_start: Any = None, deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        ...
+    def predict(
+        self,
+        observation: dict[str, np.ndarray],
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]: ...
 
 
 @dataclass
@@ -53,23 +57,34 @@ class EvaluationSummary:
     wall_s: float
 
     def row(self) -> str:
-        return (f"| {self.scenario} | {self.n_agents} | {self.n_obstacles} | {self.episodes} | "
-                f"{self.success_rate:.2f} | {self.min_distance:.3f} | {self.steps_to_form:.1f} | "
-                f"{self.collisions:.2f} |")
+        return (
+            f"| {self.scenario} | {self.n_agents} | {self.n_obstacles} | {self.episodes} | "
+            f"{self.success_rate:.2f} | {self.min_distance:.3f} | {self.steps_to_form:.1f} | "
+            f"{self.collisions:.2f} |"
+        )
 
 
-MARKDOWN_HEADER = ("| scenario | agents | obstacles | episodes | success | min distance | "
-                   "steps to form | collisions/episode |\n|---|---|---|---|---|---|---|---|")
+MARKDOWN_HEADER = (
+    "| scenario | agents | obstacles | episodes | success | min distance | "
+    "steps to form | collisions/episode |\n|---|---|---|---|---|---|---|---|"
+)
 
 
-def stack_observations(observations: dict[str, dict[str, Any]], agents: list[str]) -> dict[str, np.ndarray]:
+def stack_observations(
+    observations: dict[str, dict[str, Any]], agents: list[str]
+) -> dict[str, np.ndarray]:
     """``{agent: obs}`` -> one batch ``{key: (N, ...)}`` in ``agents`` order (a team, contiguous)."""
     keys = observations[agents[0]].keys()
     return {k: np.stack([np.asarray(observations[a][k]) for a in agents]) for k in keys}
 
 
-def run_episode(env: FormationEnv, policy: Predictor, seed: int,
-                deterministic: bool = True, frames: list | None = None) -> EpisodeResult:
+def run_episode(
+    env: FormationEnv,
+    policy: Predictor,
+    seed: int,
+    deterministic: bool = True,
+    frames: list | None = None,
+) -> EpisodeResult:
     """Play one seeded episode, the whole team's actions from one batched ``predict``."""
     obs, _ = env.reset(seed=seed)
     agents = env.agents[:]
@@ -91,15 +106,22 @@ def run_episode(env: FormationEnv, policy: Predictor, seed: int,
         steps_to_form=int(first["steps_to_form"]),
         collisions_obstacle=int(sum(info[a]["collisions_obstacle"] for a in agents)),
         collisions_agent=int(sum(info[a]["collisions_agent"] for a in agents)),
-        collisions=int(sum(info[a]["collisions_obstacle"] + info[a]["collisions_agent"]
-                           for a in agents)),
+        collisions=int(
+            sum(info[a]["collisions_obstacle"] + info[a]["collisions_agent"] for a in agents)
+        ),
         episode_steps=int(first["episode_steps"]),
         team_reward=total,
     )
 
 
-def evaluate(policy: Predictor, scenario: str, episodes: int = 100, seed: int = 1000,
-             deterministic: bool = True, **env_kwargs: Any) -> tuple[EvaluationSummary, list[EpisodeResult]]:
+def evaluate(
+    policy: Predictor,
+    scenario: str,
+    episodes: int = 100,
+    seed: int = 1000,
+    deterministic: bool = True,
+    **env_kwargs: Any,
+) -> tuple[EvaluationSummary, list[EpisodeResult]]:
     """Evaluate ``policy`` on ``episodes`` episodes seeded ``seed, seed + 1, ...``.
 
     :param policy: anything with SB3's ``predict`` (a PPO model, its policy, the controller).
@@ -113,8 +135,9 @@ def evaluate(policy: Predictor, scenario: str, episodes: int = 100, seed: int = 
     summary = EvaluationSummary(
         scenario=scenario,
         n_agents=env.config.n_agents,
-        n_obstacles=list(env.config.obstacle_range) if env.config.obstacle_range[0] !=
-        env.config.obstacle_range[1] else env.config.obstacle_range[0],
+        n_obstacles=list(env.config.obstacle_range)
+        if env.config.obstacle_range[0] != env.config.obstacle_range[1]
+        else env.config.obstacle_range[0],
         episodes=episodes,
         seed=seed,
         success_rate=float(np.mean([r.success for r in results])),
@@ -127,8 +150,9 @@ def evaluate(policy: Predictor, scenario: str, episodes: int = 100, seed: int = 
     return summary, results
 
 
-def write_summaries(summaries: Iterable[EvaluationSummary], stem: str | Path,
-                    title: str = "Evaluation") -> tuple[Path, Path]:
+def write_summaries(
+    summaries: Iterable[EvaluationSummary], stem: str | Path, title: str = "Evaluation"
+) -> tuple[Path, Path]:
     """Write ``stem.json`` and ``stem.md``; returns both paths."""
     summaries = list(summaries)
     stem = Path(stem)

@@ -10,8 +10,14 @@ from torch import Tensor, nn
 from sb3_mafcoa.gat import GraphAttentionNetwork
 from sb3_mafcoa.obs_utils import agent_index, own_rows, team_groups
 
-REQUIRED_KEYS = ("agent_index", "team_obs", "adjacency", "team_actions", "obstacles",
-                 "obstacle_mask")
+REQUIRED_KEYS = (
+    "agent_index",
+    "team_obs",
+    "adjacency",
+    "team_actions",
+    "obstacles",
+    "obstacle_mask",
+)
 RELATIVE_MODES = ("edge", "frame", "none")
 OBSTACLE_ENCODERS = ("lstm", "mean")
 
@@ -75,16 +81,30 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
     :param team_batching: allow computing each team once (off: always per row).
     """
 
-    def __init__(self, observation_space: spaces.Dict, embed_dim: int = 64, gat_heads: int = 4,
-                 gat_head_dim: int = 16, n_gat_layers: int = 3, action_lstm_dim: int = 32,
-                 lstm_dim: int = 64, relative_positions: str = "frame",
-                 action_attention: bool = True, obstacle_encoder: str = "lstm",
-                 absolute_positions: bool = True, use_graph: bool = True,
-                 team_batching: bool = True) -> None:
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        embed_dim: int = 64,
+        gat_heads: int = 4,
+        gat_head_dim: int = 16,
+        n_gat_layers: int = 3,
+        action_lstm_dim: int = 32,
+        lstm_dim: int = 64,
+        relative_positions: str = "frame",
+        action_attention: bool = True,
+        obstacle_encoder: str = "lstm",
+        absolute_positions: bool = True,
+        use_graph: bool = True,
+        team_batching: bool = True,
+    ) -> None:
         n, f, _, _, of = check_team_space(observation_space)
-        for name, value in (("embed_dim", embed_dim), ("gat_heads", gat_heads),
-                            ("gat_head_dim", gat_head_dim), ("action_lstm_dim", action_lstm_dim),
-                            ("lstm_dim", lstm_dim)):
+        for name, value in (
+            ("embed_dim", embed_dim),
+            ("gat_heads", gat_heads),
+            ("gat_head_dim", gat_head_dim),
+            ("action_lstm_dim", action_lstm_dim),
+            ("lstm_dim", lstm_dim),
+        ):
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}={value!r}: must be an integer >= 1")
         if not isinstance(n_gat_layers, int) or n_gat_layers < 0:
@@ -105,13 +125,15 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
         edge_dim = 2 if relative_positions == "edge" else 0
 
         self.mlp1 = nn.Sequential(nn.Linear(f, embed_dim), nn.ReLU())
-        self.observation_gat = GraphAttentionNetwork(embed_dim, gat_heads, gat_head_dim,
-                                                     n_gat_layers, embed_dim, edge_dim)
+        self.observation_gat = GraphAttentionNetwork(
+            embed_dim, gat_heads, gat_head_dim, n_gat_layers, embed_dim, edge_dim
+        )
         if action_attention:
             n_actions = observation_space["team_actions"].shape[-1]
             self.action_lstm = nn.LSTM(n_actions, action_lstm_dim, batch_first=True)
-            self.action_gat = GraphAttentionNetwork(action_lstm_dim, gat_heads, gat_head_dim,
-                                                    n_gat_layers, embed_dim, edge_dim)
+            self.action_gat = GraphAttentionNetwork(
+                action_lstm_dim, gat_heads, gat_head_dim, n_gat_layers, embed_dim, edge_dim
+            )
         self.obstacle_encoder = obstacle_encoder
         if obstacle_encoder == "lstm":
             self.obstacle_lstm = nn.LSTM(of, lstm_dim, batch_first=True)

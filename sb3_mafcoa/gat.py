@@ -31,14 +31,22 @@ class EdgeDenseGATConv(DenseGATConv):
     :param negative_slope: LeakyReLU slope of the scores.
     """
 
-    def __init__(self, in_channels: int, out_channels: int, heads: int = 1, edge_dim: int = 0,
-                 negative_slope: float = 0.2) -> None:
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        heads: int = 1,
+        edge_dim: int = 0,
+        negative_slope: float = 0.2,
+    ) -> None:
         self.edge_dim = edge_dim
-        super().__init__(in_channels, out_channels, heads=heads, concat=True,
-                         negative_slope=negative_slope)
+        super().__init__(
+            in_channels, out_channels, heads=heads, concat=True, negative_slope=negative_slope
+        )
         if edge_dim > 0:
-            self.lin_edge = Linear(edge_dim, heads * out_channels, bias=False,
-                                   weight_initializer="glorot")
+            self.lin_edge = Linear(
+                edge_dim, heads * out_channels, bias=False, weight_initializer="glorot"
+            )
             self.att_edge = nn.Parameter(torch.empty(1, 1, 1, heads, out_channels))
             self.lin_edge.reset_parameters()
             glorot(self.att_edge)
@@ -53,8 +61,11 @@ class EdgeDenseGATConv(DenseGATConv):
         B, N, _ = x.shape
         h = self.lin(x).view(B, N, H, C)
         u = self.lin_edge(edge_attr).view(B, N, N, H, C)
-        alpha = ((h * self.att_src).sum(-1).unsqueeze(1) + (h * self.att_dst).sum(-1).unsqueeze(2)
-                 + (u * self.att_edge).sum(-1))  # [B, N(i), N(j), H]
+        alpha = (
+            (h * self.att_src).sum(-1).unsqueeze(1)
+            + (h * self.att_dst).sum(-1).unsqueeze(2)
+            + (u * self.att_edge).sum(-1)
+        )  # [B, N(i), N(j), H]
         alpha = F.leaky_relu(alpha, self.negative_slope)
         alpha = alpha.masked_fill(adj.unsqueeze(-1) == 0, float("-inf")).softmax(dim=2)
         nodes = torch.matmul(alpha.permute(0, 3, 1, 2), h.transpose(1, 2)).transpose(1, 2)
@@ -76,8 +87,9 @@ class GraphAttentionNetwork(nn.Module):
     :param edge_dim: edge attribute width (0: none).
     """
 
-    def __init__(self, in_dim: int, heads: int, head_dim: int, n_layers: int, out_dim: int,
-                 edge_dim: int = 0) -> None:
+    def __init__(
+        self, in_dim: int, heads: int, head_dim: int, n_layers: int, out_dim: int, edge_dim: int = 0
+    ) -> None:
         super().__init__()
         width = heads * head_dim
         self.layers = nn.ModuleList(

@@ -61,7 +61,9 @@ def describe_mismatch(saved: spaces.Space, current: spaces.Space) -> str | None:
         for key in sorted(set(saved.spaces) | set(current.spaces)):
             a, b = saved.spaces.get(key), current.spaces.get(key)
             if a is None or b is None:
-                problems.append(f"{key}: {'missing in checkpoint' if a is None else 'missing in env'}")
+                problems.append(
+                    f"{key}: {'missing in checkpoint' if a is None else 'missing in env'}"
+                )
             elif a != b:
                 a_shape = getattr(a, "shape", a)
                 b_shape = getattr(b, "shape", b)
@@ -72,14 +74,20 @@ def describe_mismatch(saved: spaces.Space, current: spaces.Space) -> str | None:
             if n_saved != n_env:
                 hint = f" (checkpoint is for {n_saved} agents, env has {n_env})"
             elif saved["obstacles"].shape != current["obstacles"].shape:
-                hint = (f" (checkpoint has max_obstacles={saved['obstacles'].shape[0]}, env "
-                        f"{current['obstacles'].shape[0]})")
+                hint = (
+                    f" (checkpoint has max_obstacles={saved['obstacles'].shape[0]}, env "
+                    f"{current['obstacles'].shape[0]})"
+                )
         return "; ".join(problems) + hint
     return f"checkpoint {saved} vs env {current}"
 
 
-def load_model(path: str | Path, observation_space: spaces.Space | None = None,
-               device: str = "cpu", **kwargs: Any) -> PPO:
+def load_model(
+    path: str | Path,
+    observation_space: spaces.Space | None = None,
+    device: str = "cpu",
+    **kwargs: Any,
+) -> PPO:
     """``PPO.load`` after checking the file and (if given) that its observation space matches.
 
     :raises CheckpointError: missing/corrupt file, or a space mismatch naming the entry.

@@ -13,7 +13,9 @@ from torch import Tensor, nn
 from sb3_mafcoa.extractor import MAFCOAExtractor
 
 
-def _mlp(in_dim: int, sizes: list[int], activation_fn: type[nn.Module]) -> tuple[nn.Sequential, int]:
+def _mlp(
+    in_dim: int, sizes: list[int], activation_fn: type[nn.Module]
+) -> tuple[nn.Sequential, int]:
     layers: list[nn.Module] = []
     for size in sizes:
         layers += [nn.Linear(in_dim, size), activation_fn()]
@@ -31,12 +33,19 @@ class ActorCriticSplit(nn.Module):
     :param activation_fn: activation between layers.
     """
 
-    def __init__(self, actor_dim: int, feature_dim: int, net_arch: dict[str, list[int]],
-                 activation_fn: type[nn.Module]) -> None:
+    def __init__(
+        self,
+        actor_dim: int,
+        feature_dim: int,
+        net_arch: dict[str, list[int]],
+        activation_fn: type[nn.Module],
+    ) -> None:
         super().__init__()
         self.actor_dim = actor_dim
         self.policy_net, self.latent_dim_pi = _mlp(actor_dim, net_arch.get("pi", []), activation_fn)
-        self.value_net, self.latent_dim_vf = _mlp(feature_dim, net_arch.get("vf", []), activation_fn)
+        self.value_net, self.latent_dim_vf = _mlp(
+            feature_dim, net_arch.get("vf", []), activation_fn
+        )
 
     def forward(self, features: Tensor) -> tuple[Tensor, Tensor]:
         return self.forward_actor(features), self.forward_critic(features)
@@ -65,27 +74,42 @@ class MAFCOAPolicy(MultiInputActorCriticPolicy):
     :param kwargs: the rest of :class:`~stable_baselines3.common.policies.ActorCriticPolicy`.
     """
 
-    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Space,
-                 lr_schedule: Schedule, net_arch: dict[str, list[int]] | None = None,
-                 activation_fn: type[nn.Module] = nn.ReLU,
-                 features_extractor_class: type[MAFCOAExtractor] = MAFCOAExtractor,
-                 features_extractor_kwargs: dict[str, Any] | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        net_arch: dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        features_extractor_class: type[MAFCOAExtractor] = MAFCOAExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
         if net_arch is None:
             net_arch = dict(pi=[64], vf=[64])
         if isinstance(net_arch, list):
             net_arch = dict(pi=list(net_arch), vf=list(net_arch))
         if kwargs.get("share_features_extractor") is False:
-            raise ValueError("MAFCOAPolicy shares its extractor between actor and critic "
-                             "(the actor reads part of the critic's features)")
-        super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch,
-                         activation_fn=activation_fn,
-                         features_extractor_class=features_extractor_class,
-                         features_extractor_kwargs=features_extractor_kwargs, **kwargs)
+            raise ValueError(
+                "MAFCOAPolicy shares its extractor between actor and critic "
+                "(the actor reads part of the critic's features)"
+            )
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch=net_arch,
+            activation_fn=activation_fn,
+            features_extractor_class=features_extractor_class,
+            features_extractor_kwargs=features_extractor_kwargs,
+            **kwargs,
+        )
 
     def _build_mlp_extractor(self) -> None:
         actor_dim = getattr(self.features_extractor, "actor_dim", self.features_dim)
-        self.mlp_extractor = ActorCriticSplit(actor_dim, self.features_dim, self.net_arch,
-                                              self.activation_fn).to(self.device)
+        self.mlp_extractor = ActorCriticSplit(
+            actor_dim, self.features_dim, self.net_arch, self.activation_fn
+        ).to(self.device)
 
     def set_training_mode(self, mode: bool) -> None:
         # SB3 calls this on every predict(); walking the module tree each time costs ~0.7 ms.

@@ -32,5 +32,7 @@ def pretrained_path(algo: str, scenario: str) -> Path:
     """
     path = _folder() / f"{algo}_{scenario}.zip"
     if not path.is_file():
-        raise FileNotFoundError(f"no shipped checkpoint {path.name}; shipped: {available() or 'none'}")
+        raise FileNotFoundError(
+            f"no shipped checkpoint {path.name}; shipped: {available() or 'none'}"
+        )
     return path

@@ -11,9 +11,15 @@ from sb3_mafcoa.evaluation import evaluate
 from sb3_mafcoa.model_io import CheckpointError, checkpoint_spaces, load_model
 
 
-def run_table(models: dict[str, list[str]], agents: list[int], obstacles: list[int],
-              episodes: int = 100, seed: int = 1000, out: str | Path = "table1",
-              include_classical: bool = True) -> tuple[str, Path]:
+def run_table(
+    models: dict[str, list[str]],
+    agents: list[int],
+    obstacles: list[int],
+    episodes: int = 100,
+    seed: int = 1000,
+    out: str | Path = "table1",
+    include_classical: bool = True,
+) -> tuple[str, Path]:
     """Evaluate every (algorithm, N) with a checkpoint for N on ``obstacles-N`` with each
     obstacle count; the classical controller on every N. Writes ``out.md`` and ``out.json``.
 
@@ -51,14 +57,19 @@ def run_table(models: dict[str, list[str]], agents: list[int], obstacles: list[i
                 records.append({"algo": name, "checkpoint": source, **asdict(summary)})
                 print(f"[table] {name} N={n} obstacles={k}: {successes}/{episodes}", flush=True)
             rows.append(f"| {name} ({n}) | " + " | ".join(cells) + " |")
-    header = ("| method (agents) | " + " | ".join(f"{k} obstacles" for k in obstacles) + " |\n|---|"
-              + "---|" * len(obstacles))
+    header = (
+        "| method (agents) | "
+        + " | ".join(f"{k} obstacles" for k in obstacles)
+        + " |\n|---|"
+        + "---|" * len(obstacles)
+    )
     md = "\n".join([header] + rows) + "\n"
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".md").write_text(
         f"Success out of {episodes} seeded episodes (seeds {seed}..{seed + episodes - 1}), "
-        "deterministic actions.\n\n" + md)
+        "deterministic actions.\n\n" + md
+    )
     json_path = out.with_suffix(".json")
     json_path.write_text(json.dumps(records, indent=1))
     return md, json_path

@@ -39,16 +39,31 @@ def new_run_dir(log_root: str | Path, algo: str, scenario: str) -> Path:
 def latest_run_dir(log_root: str | Path, algo: str, scenario: str) -> Path:
     parent = Path(log_root) / algo
     pattern = re.compile(rf"^{re.escape(scenario)}_(\d+)$")
-    runs = sorted(((int(m.group(1)), p) for p in parent.glob(f"{scenario}_*")
-                   if (m := pattern.match(p.name))), reverse=True) if parent.is_dir() else []
+    runs = (
+        sorted(
+            (
+                (int(m.group(1)), p)
+                for p in parent.glob(f"{scenario}_*")
+                if (m := pattern.match(p.name))
+            ),
+            reverse=True,
+        )
+        if parent.is_dir()
+        else []
+    )
     if not runs:
         raise ConfigError(f"no run of {algo} on {scenario} under {parent} to resume")
     return runs[0][1]
 
 
 def build_env(config: TrainConfig) -> VecEnv:
-    env = make_vec_env(config.scenario, n_envs=config.n_envs, seed=config.seed,
-                       n_procs=config.n_procs, **config.env_kwargs)
+    env = make_vec_env(
+        config.scenario,
+        n_envs=config.n_envs,
+        seed=config.seed,
+        n_procs=config.n_procs,
+        **config.env_kwargs,
+    )
     if config.normalize_reward:
         env = VecNormalize(env, norm_obs=False, norm_reward=True, gamma=config.ppo["gamma"])
     return env
@@ -59,12 +74,26 @@ def build_model(config: TrainConfig, env: VecEnv) -> PPO:
     extra: dict[str, Any] = {}
     if spec.team_buffer:
         extra["rollout_buffer_class"] = TeamRolloutBuffer
-    return PPO(spec.policy, env, seed=config.seed, policy_kwargs=config.policy_kwargs or None,
-               device="cpu", verbose=0, **config.ppo, **extra)
+    return PPO(
+        spec.policy,
+        env,
+        seed=config.seed,
+        policy_kwargs=config.policy_kwargs or None,
+        device="cpu",
+        verbose=0,
+        **config.ppo,
+        **extra,
+    )
 
 
-def train(config: TrainConfig, log_root: str | Path = "logs", run_dir: Path | None = None,
-          resume: bool = False, progress_bar: bool = True, verbose: bool = True) -> Path:
+def train(
+    config: TrainConfig,
+    log_root: str | Path = "logs",
+    run_dir: Path | None = None,
+    resume: bool = False,
+    progress_bar: bool = True,
+    verbose: bool = True,
+) -> Path:
     """Train (or resume) one run and return its folder.
 
     The folder holds ``config.yml``, ``progress.csv`` (after a resume, earlier segments are
@@ -109,32 +138,57 @@ def train(config: TrainConfig, log_root: str | Path = "logs", run_dir: Path | No
     saver = CheckpointSaver(run_dir, config.checkpoint_freq)
     callbacks: list = [IndicatorCallback(), saver]
     if config.eval_freq:
-        callbacks.append(PeriodicEvalCallback(run_dir, config.scenario, config.env_kwargs,
-                                              config.eval_freq, config.eval_episodes,
-                                              config.eval_seed))
+        callbacks.append(
+            PeriodicEvalCallback(
+                run_dir,
+                config.scenario,
+                config.env_kwargs,
+                config.eval_freq,
+                config.eval_episodes,
+                config.eval_seed,
+            )
+        )
     remaining = config.n_timesteps - model.num_timesteps
     if verbose:
-        print(f"[train] {config.algo} on {config.scenario} (N={config.n_agents}), seed "
-              f"{config.seed}, {config.n_timesteps} agent-steps -> {run_dir}", flush=True)
+        print(
+            f"[train] {config.algo} on {config.scenario} (N={config.n_agents}), seed "
+            f"{config.seed}, {config.n_timesteps} agent-steps -> {run_dir}",
+            flush=True,
+        )
     start = time.perf_counter()
     if remaining > 0:
         try:
-            model.learn(remaining, callback=CallbackList(callbacks), progress_bar=progress_bar,
-                        reset_num_timesteps=not resume)
+            model.learn(
+                remaining,
+                callback=CallbackList(callbacks),
+                progress_bar=progress_bar,
+                reset_num_timesteps=not resume,
+            )
         except KeyboardInterrupt:
             saver.save()
             if verbose:
-                print(f"\n[train] interrupted at {model.num_timesteps} agent-steps; saved "
-                      f"{run_dir / 'checkpoints' / 'last.zip'} (continue with --resume)", flush=True)
+                print(
+                    f"\n[train] interrupted at {model.num_timesteps} agent-steps; saved "
+                    f"{run_dir / 'checkpoints' / 'last.zip'} (continue with --resume)",
+                    flush=True,
+                )
             raise
     saver.save()
     final = atomic_save(model, run_dir / f"{config.scenario}.zip")
     elapsed = time.perf_counter() - start
-    summary, _ = evaluate(model, config.scenario, config.final_eval_episodes,
-                          config.final_eval_seed, **config.env_kwargs)
+    summary, _ = evaluate(
+        model,
+        config.scenario,
+        config.final_eval_episodes,
+        config.final_eval_seed,
+        **config.env_kwargs,
+    )
     write_summaries([summary], run_dir / "final_eval", title=f"{config.algo} {run_dir.name}")
-    timing = {"train_wall_s": elapsed, "agent_steps": int(model.num_timesteps),
-              "final_eval": asdict(summary)}
+    timing = {
+        "train_wall_s": elapsed,
+        "agent_steps": int(model.num_timesteps),
+        "final_eval": asdict(summary),
+    }
     (run_dir / "run_info.json").write_text(json.dumps(timing, indent=2))
     if verbose:
         print(f"[train] done in {elapsed:.0f}s; model {final}", flush=True)
@@ -156,8 +210,10 @@ def init_weights(model: PPO, checkpoint: str | Path) -> None:
     for key, value in target.items():
         if key not in source or source[key].shape != value.shape:
             got = tuple(source[key].shape) if key in source else "missing"
-            raise ConfigError(f"init_from {checkpoint}: weight {key} is {got}, this policy "
-                              f"needs {tuple(value.shape)} (different policy sizes?)")
+            raise ConfigError(
+                f"init_from {checkpoint}: weight {key} is {got}, this policy "
+                f"needs {tuple(value.shape)} (different policy sizes?)"
+            )
     model.policy.load_state_dict(source)
 
 

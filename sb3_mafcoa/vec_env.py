@@ -18,24 +18,28 @@ one distinct factory per copy instead of clones of one env.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from typing import Any
-
-import functools
 
 import numpy as np
 import supersuit as ss
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
-from supersuit.vector import MakeCPUAsyncConstructor
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
+from supersuit.vector import MakeCPUAsyncConstructor
 
 from envs.scenarios import make_env
 
 #: episode-end info keys VecMonitor copies into each episode record
-EPISODE_INFO_KEYS = ("success", "min_distance", "steps_to_form", "collisions_obstacle",
-                     "collisions_agent")
+EPISODE_INFO_KEYS = (
+    "success",
+    "min_distance",
+    "steps_to_form",
+    "collisions_obstacle",
+    "collisions_agent",
+)
 
 
 SEED_OPTION = "team_vec_seed"
@@ -124,16 +128,27 @@ class TeamVecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         raise AttributeError(f"TeamVecEnv cannot set {attr_name!r} on its env copies")
 
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
-                   **method_kwargs: Any) -> list[Any]:
+    def env_method(
+        self,
+        method_name: str,
+        *method_args: Any,
+        indices: VecEnvIndices = None,
+        **method_kwargs: Any,
+    ) -> list[Any]:
         raise AttributeError(f"TeamVecEnv cannot call {method_name!r} on its env copies")
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
 
 
-def make_vec_env(env: str | Callable[..., ParallelEnv], n_envs: int = 8, seed: int | None = 0,
-                 n_procs: int = 1, monitor: bool = True, **env_kwargs: Any) -> VecEnv:
+def make_vec_env(
+    env: str | Callable[..., ParallelEnv],
+    n_envs: int = 8,
+    seed: int | None = 0,
+    n_procs: int = 1,
+    monitor: bool = True,
+    **env_kwargs: Any,
+) -> VecEnv:
     """An SB3 ``VecEnv`` with one row per agent over ``n_envs`` copies of a team env.
 
     Built as SuperSuit's ``pettingzoo_env_to_vec_env_v1`` then ``concat_vec_envs_v1``, adapted by
@@ -165,7 +180,8 @@ def make_vec_env(env: str | Callable[..., ParallelEnv], n_envs: int = 8, seed: i
     markov = ss.pettingzoo_env_to_vec_env_v1(probe)  # checks identical per-agent spaces
     copies = [functools.partial(_make_copy, factory, g) for g in range(n_envs)]
     venv = MakeCPUAsyncConstructor(n_procs if n_procs > 1 else 0)(
-        copies, markov.observation_space, markov.action_space)
+        copies, markov.observation_space, markov.action_space
+    )
     vec: VecEnv = TeamVecEnv(venv, n_agents=n_agents, n_teams=n_envs, seed=seed)
     if monitor:
         vec = VecMonitor(vec, info_keywords=EPISODE_INFO_KEYS)

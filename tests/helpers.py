@@ -18,8 +18,14 @@ def chain_adjacency(n: int) -> np.ndarray:
     return adj
 
 
-def synthetic_team(n: int = 6, m: int = 12, h: int = 4, seed: int = 0, n_obstacles: int = 3,
-                   adjacency: np.ndarray | None = None) -> dict[str, np.ndarray]:
+def synthetic_team(
+    n: int = 6,
+    m: int = 12,
+    h: int = 4,
+    seed: int = 0,
+    n_obstacles: int = 3,
+    adjacency: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
     """One team's N rows as a numpy batch (row i = agent i)."""
     rng = np.random.default_rng(seed)
     team = rng.uniform(-1, 1, (n, 8)).astype(np.float32)
@@ -47,8 +53,12 @@ def make_policy(n_agents: int = 6, seed: int = 0, **extractor_kwargs) -> MAFCOAP
     """A fresh MAFCOAPolicy for an N-agent obstacles env (no training)."""
     env = make_env("obstacles-3", n_agents=n_agents)
     torch.manual_seed(seed)
-    policy = MAFCOAPolicy(env.observation_space("agent_0"), env.action_space("agent_0"),
-                          lambda _: 3e-4, features_extractor_kwargs=extractor_kwargs)
+    policy = MAFCOAPolicy(
+        env.observation_space("agent_0"),
+        env.action_space("agent_0"),
+        lambda _: 3e-4,
+        features_extractor_kwargs=extractor_kwargs,
+    )
     policy.set_training_mode(False)
     return policy
 
@@ -78,14 +88,28 @@ def env_team_batch(scenario: str = "obstacles-3", seed: int = 0, steps: int = 3,
     return stack_observations(obs, env.possible_agents)
 
 
-def tiny_ppo(scenario: str = "formation-3", seed: int = 0, policy=MAFCOAPolicy, n_envs: int = 2,
-             **kw) -> PPO:
+def tiny_ppo(
+    scenario: str = "formation-3", seed: int = 0, policy=MAFCOAPolicy, n_envs: int = 2, **kw
+) -> PPO:
     from sb3_mafcoa import TeamRolloutBuffer
 
     env = make_vec_env(scenario, n_envs=n_envs, seed=seed)
     extra = {"rollout_buffer_class": TeamRolloutBuffer} if policy is MAFCOAPolicy else {}
-    return PPO(policy, env, n_steps=16, batch_size=24, n_epochs=1, seed=seed, device="cpu",
-               policy_kwargs=dict(features_extractor_kwargs=dict(embed_dim=16, gat_heads=2,
-                                                                 gat_head_dim=8, lstm_dim=16,
-                                                                 action_lstm_dim=8))
-               if policy is MAFCOAPolicy else None, **extra, **kw)
+    return PPO(
+        policy,
+        env,
+        n_steps=16,
+        batch_size=24,
+        n_epochs=1,
+        seed=seed,
+        device="cpu",
+        policy_kwargs=dict(
+            features_extractor_kwargs=dict(
+                embed_dim=16, gat_heads=2, gat_head_dim=8, lstm_dim=16, action_lstm_dim=8
+            )
+        )
+        if policy is MAFCOAPolicy
+        else None,
+        **extra,
+        **kw,
+    )

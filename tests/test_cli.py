@@ -12,11 +12,19 @@ from sb3_mafcoa.cli import main
 from sb3_mafcoa.config import ConfigError, load_config
 from sb3_mafcoa.training import train
 
-TINY = ["n_timesteps=1200", "n_envs=2", "ppo.n_steps=100", "ppo.batch_size=60",
-        "ppo.n_epochs=1", "eval_freq=600", "eval_episodes=1", "final_eval_episodes=2",
-        "checkpoint_freq=600",
-        "policy_kwargs={features_extractor_kwargs: {embed_dim: 16, gat_heads: 2, gat_head_dim: 8,"
-        " lstm_dim: 16, action_lstm_dim: 8}}"]
+TINY = [
+    "n_timesteps=1200",
+    "n_envs=2",
+    "ppo.n_steps=100",
+    "ppo.batch_size=60",
+    "ppo.n_epochs=1",
+    "eval_freq=600",
+    "eval_episodes=1",
+    "final_eval_episodes=2",
+    "checkpoint_freq=600",
+    "policy_kwargs={features_extractor_kwargs: {embed_dim: 16, gat_heads: 2, gat_head_dim: 8,"
+    " lstm_dim: 16, action_lstm_dim: 8}}",
+]
 
 
 def _sets(items):
@@ -25,32 +33,94 @@ def _sets(items):
 
 def test_cli_end_to_end(tmp_path, capsys):
     logs = tmp_path / "logs"
-    assert main(["train", "--algo", "mafcoa", "--scenario", "obstacles-3", "--log-root", str(logs),
-                 "--no-progress", *_sets(TINY)]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--algo",
+                "mafcoa",
+                "--scenario",
+                "obstacles-3",
+                "--log-root",
+                str(logs),
+                "--no-progress",
+                *_sets(TINY),
+            ]
+        )
+        == 0
+    )
     run = logs / "mafcoa" / "obstacles-3_1"
-    for name in ("obstacles-3.zip", "best_model.zip", "config.yml", "progress.csv",
-                 "checkpoints/last.zip", "checkpoints/step_600.zip", "final_eval.md"):
+    for name in (
+        "obstacles-3.zip",
+        "best_model.zip",
+        "config.yml",
+        "progress.csv",
+        "checkpoints/last.zip",
+        "checkpoints/step_600.zip",
+        "final_eval.md",
+    ):
         assert (run / name).is_file(), name
     assert list(run.glob("events.out.tfevents*"))
     header = (run / "progress.csv").read_text().splitlines()[0]
-    for key in ("rollout/success_rate", "rollout/min_distance", "rollout/steps_to_form",
-                "rollout/collisions", "train/policy_entropy", "train/value_loss"):
+    for key in (
+        "rollout/success_rate",
+        "rollout/min_distance",
+        "rollout/steps_to_form",
+        "rollout/collisions",
+        "train/policy_entropy",
+        "train/value_loss",
+    ):
         assert key in header, key
     config = yaml.safe_load((run / "config.yml").read_text())
     assert config["n_timesteps"] == 1200 and config["ppo"]["n_steps"] == 100
 
     model = str(run / "obstacles-3.zip")
     out = tmp_path / "eval"
-    assert main(["evaluate", "--model", model, "--episodes", "2", "--obstacles", "1", "3",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--model",
+                model,
+                "--episodes",
+                "2",
+                "--obstacles",
+                "1",
+                "3",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     records = json.loads(out.with_suffix(".json").read_text())
     assert [r["n_obstacles"] for r in records] == [1, 3] and records[0]["episodes"] == 2
-    assert main(["render", "--model", model, "--out", str(tmp_path / "ep.gif"),
-                 "--env", "max_steps=5"]) == 0
+    assert (
+        main(
+            ["render", "--model", model, "--out", str(tmp_path / "ep.gif"), "--env", "max_steps=5"]
+        )
+        == 0
+    )
     assert (tmp_path / "ep.gif").stat().st_size > 0
     table = tmp_path / "table"
-    assert main(["table", "--model", f"mafcoa={model}", "--agents", "3", "--obstacles", "1",
-                 "--episodes", "1", "--out", str(table)]) == 0
+    assert (
+        main(
+            [
+                "table",
+                "--model",
+                f"mafcoa={model}",
+                "--agents",
+                "3",
+                "--obstacles",
+                "1",
+                "--episodes",
+                "1",
+                "--out",
+                str(table),
+            ]
+        )
+        == 0
+    )
     md = table.with_suffix(".md").read_text()
     assert "mafcoa (3)" in md and "classical (3)" in md
     assert main(["plot", str(run), "--out", str(tmp_path / "curves.png")]) == 0
@@ -99,13 +169,16 @@ def test_resume_after_interrupt(tmp_path):
     assert len(list(run.glob("progress.until-*.csv"))) == 1
 
 
-@pytest.mark.parametrize("override,needle", [
-    ("n_timestep=5", "did you mean 'n_timesteps'"),
-    ("ppo.learning_rat=1e-3", "ppo.learning_rat"),
-    ("n_envs=0", "n_envs"),
-    ("env_kwargs={n_agnets: 3}", "n_agnets"),
-    ("novalue", "key=value"),
-])
+@pytest.mark.parametrize(
+    "override,needle",
+    [
+        ("n_timestep=5", "did you mean 'n_timesteps'"),
+        ("ppo.learning_rat=1e-3", "ppo.learning_rat"),
+        ("n_envs=0", "n_envs"),
+        ("env_kwargs={n_agnets: 3}", "n_agnets"),
+        ("novalue", "key=value"),
+    ],
+)
 def test_config_validation(override, needle):
     with pytest.raises(ValueError, match=needle):
         load_config("mafcoa", "formation-3", overrides=[override])
@@ -119,15 +192,19 @@ def test_config_file_typo(tmp_path):
 
 
 def _run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "sb3_mafcoa", *args], capture_output=True,
-                          text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "sb3_mafcoa", *args], capture_output=True, text=True, timeout=120
+    )
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["train", "--scenario", "formation-9x", "--no-progress"], "unknown scenario"),
-    (["evaluate", "--model", "missing.zip", "--scenario", "formation-3"], "not found"),
-    (["train", "--set", "n_timestep=3"], "did you mean"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["train", "--scenario", "formation-9x", "--no-progress"], "unknown scenario"),
+        (["evaluate", "--model", "missing.zip", "--scenario", "formation-3"], "not found"),
+        (["train", "--set", "n_timestep=3"], "did you mean"),
+    ],
+)
 def test_bad_cli_input_one_line_error(args, needle):
     proc = _run_cli(*args)
     assert proc.returncode == 2
@@ -142,6 +219,8 @@ def test_checkpoint_for_other_team_size_cli(tmp_path):
     model = tiny_ppo("obstacles-3")
     path = Path(tmp_path) / "three.zip"
     model.save(path)
-    proc = _run_cli("evaluate", "--model", str(path), "--scenario", "obstacles-6", "--episodes", "1")
+    proc = _run_cli(
+        "evaluate", "--model", str(path), "--scenario", "obstacles-6", "--episodes", "1"
+    )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "checkpoint is for 3 agents, env has 6" in proc.stderr

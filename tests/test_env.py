@@ -17,8 +17,14 @@ def random_rollout(env, seed, steps=200):
         if not env.agents:
             break
         obs, rew, *_ = env.step({a: int(rng.integers(5)) for a in env.agents})
-        trace.append((env.pos.copy(), env.obstacle_pos.copy(), env.centre.copy(),
-                      [rew[a] for a in sorted(rew)]))
+        trace.append(
+            (
+                env.pos.copy(),
+                env.obstacle_pos.copy(),
+                env.centre.copy(),
+                [rew[a] for a in sorted(rew)],
+            )
+        )
     return trace
 
 
@@ -139,8 +145,9 @@ def test_collisions_counted_and_spoil_success():
 
 
 def _place_in_formation(env):
-    vertices, _ = assign_vertices(env.pos, env.centre, env.config.formation_radius,
-                                  env.config.rotation)
+    vertices, _ = assign_vertices(
+        env.pos, env.centre, env.config.formation_radius, env.config.rotation
+    )
     return vertices
 
 
@@ -165,8 +172,13 @@ def test_no_success_before_arrival_and_truncation():
         _, _, term, trunc, info = env.step({a: 0 for a in env.agents})
     assert not any(term.values()) and all(trunc.values())
     assert info["agent_0"]["success"] is False
-    assert set(info["agent_0"]) >= {"success", "min_distance", "steps_to_form",
-                                    "collisions_obstacle", "collisions_agent"}
+    assert set(info["agent_0"]) >= {
+        "success",
+        "min_distance",
+        "steps_to_form",
+        "collisions_obstacle",
+        "collisions_agent",
+    }
 
 
 def test_success_fails_after_collision():
@@ -252,8 +264,9 @@ def test_render_rgb_array_and_gif(tmp_path):
     from envs.controller import PotentialFieldController
     from envs.formation.rendering import record_episode
 
-    env = make_env("obstacles-3", n_obstacles=3, render_mode="rgb_array", render_size=120,
-                   max_steps=10)
+    env = make_env(
+        "obstacles-3", n_obstacles=3, render_mode="rgb_array", render_size=120, max_steps=10
+    )
     env.reset(seed=0)
     frame = env.render()
     assert frame.shape == (120, 120, 3) and frame.dtype == np.uint8

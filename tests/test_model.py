@@ -68,7 +68,9 @@ def test_padded_obstacle_rows_never_matter(encoder):
     policy = make_policy(n_agents=3, obstacle_encoder=encoder)
     team = synthetic_team(3, n_obstacles=4, adjacency=np.ones((3, 3), np.float32))
     noisy = {k: v.copy() for k, v in team.items()}
-    noisy["obstacles"][:, 4:] = np.random.default_rng(1).normal(size=noisy["obstacles"][:, 4:].shape)
+    noisy["obstacles"][:, 4:] = np.random.default_rng(1).normal(
+        size=noisy["obstacles"][:, 4:].shape
+    )
     torch.testing.assert_close(features(policy, noisy), features(policy, team), rtol=0, atol=0)
 
 
@@ -87,7 +89,7 @@ def test_obstacle_order_matters_closest_last_weighs_most():
     ext = make_policy(n_agents=3).features_extractor
     rng = np.random.default_rng(0)
     wins = 0
-    for trial in range(20):
+    for _ in range(20):
         obstacles = torch.tensor(rng.uniform(-0.5, 0.5, (1, 12, 6)), dtype=torch.float32)
         mask = torch.zeros(1, 12)
         mask[:, :5] = 1
@@ -130,10 +132,17 @@ def test_team_batched_equals_per_row(relative):
     from stable_baselines3.common.preprocessing import preprocess_obs
 
     pre = preprocess_obs(obs, batched.observation_space)
-    assert team_groups(agent_index(pre["agent_index"], 6),
-                       [pre["team_obs"], pre["adjacency"], pre["team_actions"]], 6) == 3
-    torch.testing.assert_close(features(batched, batch), features(per_row, batch),
-                               atol=1e-5, rtol=1e-5)
+    assert (
+        team_groups(
+            agent_index(pre["agent_index"], 6),
+            [pre["team_obs"], pre["adjacency"], pre["team_actions"]],
+            6,
+        )
+        == 3
+    )
+    torch.testing.assert_close(
+        features(batched, batch), features(per_row, batch), atol=1e-5, rtol=1e-5
+    )
     la, va = logits_and_values(batched, batch)
     lb, vb = logits_and_values(per_row, batch)
     torch.testing.assert_close(la, lb, atol=1e-5, rtol=1e-5)
@@ -171,12 +180,15 @@ def test_edge_gat_without_edges_is_dense_gat_conv():
     assert not torch.allclose(ours(x, adj, edge), ref(x, adj, add_loop=False))
 
 
-@pytest.mark.parametrize("kwargs,needle", [
-    (dict(embed_dim=0), "embed_dim"),
-    (dict(relative_positions="polar"), "relative_positions"),
-    (dict(obstacle_encoder="gru"), "obstacle_encoder"),
-    (dict(n_gat_layers=-1), "n_gat_layers"),
-])
+@pytest.mark.parametrize(
+    "kwargs,needle",
+    [
+        (dict(embed_dim=0), "embed_dim"),
+        (dict(relative_positions="polar"), "relative_positions"),
+        (dict(obstacle_encoder="gru"), "obstacle_encoder"),
+        (dict(n_gat_layers=-1), "n_gat_layers"),
+    ],
+)
 def test_bad_extractor_kwargs(kwargs, needle):
     with pytest.raises(ValueError, match=needle):
         make_policy(n_agents=3, **kwargs)

@@ -23,7 +23,7 @@ def test_vec_env_rows_are_agents_and_teams_contiguous():
     assert env.num_envs == 12
     np.testing.assert_array_equal(obs["agent_index"], np.tile(np.arange(3), 4))
     for g in range(4):
-        block = obs["team_obs"][3 * g: 3 * g + 3]
+        block = obs["team_obs"][3 * g : 3 * g + 3]
         assert (block == block[0]).all()
 
 
@@ -57,7 +57,7 @@ def test_ppo_seed_works_and_reseeds_env():
 def test_truncation_sets_time_limit_and_terminal_observation():
     env = make_vec_env("formation-3", n_envs=2, seed=0, max_steps=4)
     env.reset()
-    for t in range(4):
+    for _ in range(4):
         obs, rewards, dones, infos = env.step(np.zeros(6, dtype=int))
     assert dones.all()
     for info in infos:
@@ -97,17 +97,26 @@ class RawRewards(VecEnvWrapper):
 
 def test_truncated_step_bootstraps_in_ppo_buffer():
     env = RawRewards(make_vec_env("formation-3", n_envs=1, seed=0, max_steps=4))
-    model = PPO(MAFCOAPolicy, env, n_steps=4, batch_size=3, n_epochs=1, gamma=0.9, seed=0,
-                rollout_buffer_class=TeamRolloutBuffer, device="cpu")
+    model = PPO(
+        MAFCOAPolicy,
+        env,
+        n_steps=4,
+        batch_size=3,
+        n_epochs=1,
+        gamma=0.9,
+        seed=0,
+        rollout_buffer_class=TeamRolloutBuffer,
+        device="cpu",
+    )
     _, callback = model._setup_learn(4, callback=None)
     callback.on_training_start(locals(), globals())
     model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=4)
     raw, terminal = env.raw[-1]
     last = model.rollout_buffer.rewards[-1]  # (n_steps, rows): the truncated step
     with torch.no_grad():
-        values = np.array([
-            model.policy.predict_values(model.policy.obs_to_tensor(t)[0]).item() for t in terminal
-        ])
+        values = np.array(
+            [model.policy.predict_values(model.policy.obs_to_tensor(t)[0]).item() for t in terminal]
+        )
     np.testing.assert_allclose(last, raw + 0.9 * values, rtol=1e-5, atol=1e-5)
     assert np.abs(values).max() > 0
 
@@ -121,8 +130,9 @@ def test_same_seed_same_parameters_after_one_update():
     torch.testing.assert_close(params[0], params[1], rtol=0, atol=0)
     other = tiny_ppo(seed=12)
     other.learn(16 * 6)
-    assert not torch.equal(params[0], torch.cat([p.detach().flatten()
-                                                 for p in other.policy.parameters()]))
+    assert not torch.equal(
+        params[0], torch.cat([p.detach().flatten() for p in other.policy.parameters()])
+    )
 
 
 @pytest.mark.parametrize("scenario", ["formation-3", "obstacles-3"])
@@ -184,7 +194,9 @@ def test_loading_for_another_team_size_or_max_obstacles_names_the_shape(tmp_path
     path = tmp_path / "m.zip"
     model.save(path)
     six = make_env("obstacles-6").observation_space("agent_0")
-    with pytest.raises(CheckpointError, match=r"team_obs: checkpoint \(3, 8\) vs env \(6, 8\).*3 agents"):
+    with pytest.raises(
+        CheckpointError, match=r"team_obs: checkpoint \(3, 8\) vs env \(6, 8\).*3 agents"
+    ):
         load_model(path, six)
     fewer = make_env("obstacles-3", max_obstacles=6).observation_space("agent_0")
     with pytest.raises(CheckpointError, match=r"obstacles: checkpoint \(12, 6\) vs env \(6, 6\)"):
@@ -239,8 +251,16 @@ def test_ppo_learns_on_two_processes():
 
     env = make_vec_env("formation-3", n_envs=2, seed=0, n_procs=2)
     try:
-        model = PPO(MAFCOAPolicy, env, n_steps=16, batch_size=24, n_epochs=1, seed=0,
-                    rollout_buffer_class=TeamRolloutBuffer, device="cpu")
+        model = PPO(
+            MAFCOAPolicy,
+            env,
+            n_steps=16,
+            batch_size=24,
+            n_epochs=1,
+            seed=0,
+            rollout_buffer_class=TeamRolloutBuffer,
+            device="cpu",
+        )
         model.learn(16 * 6)
         assert model.num_timesteps == 96
     finally:

@@ -14,8 +14,12 @@ from tests.helpers import features
 
 def _policy_for(space, action_space, relative):
     torch.manual_seed(0)
-    policy = MAFCOAPolicy(space, action_space, lambda _: 3e-4,
-                          features_extractor_kwargs=dict(relative_positions=relative))
+    policy = MAFCOAPolicy(
+        space,
+        action_space,
+        lambda _: 3e-4,
+        features_extractor_kwargs=dict(relative_positions=relative),
+    )
     policy.set_training_mode(False)
     return policy
 
@@ -70,17 +74,29 @@ def test_ego_subgraph_changes_nothing_within_three_hops(relative):
 def test_train_and_evaluate_at_team_size(n):
     kw = dict(n_obstacles=2, max_steps=12, ego_nodes=12 if n > 6 else None)
     env = make_vec_env(f"obstacles-{n}", n_envs=1, seed=0, **kw)
-    model = PPO(MAFCOAPolicy, env, n_steps=8, batch_size=8 * n, n_epochs=1, seed=0,
-                device="cpu", policy_kwargs=dict(features_extractor_kwargs=dict(
-                    embed_dim=16, gat_heads=2, gat_head_dim=8, lstm_dim=16, action_lstm_dim=8)))
+    model = PPO(
+        MAFCOAPolicy,
+        env,
+        n_steps=8,
+        batch_size=8 * n,
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        policy_kwargs=dict(
+            features_extractor_kwargs=dict(
+                embed_dim=16, gat_heads=2, gat_head_dim=8, lstm_dim=16, action_lstm_dim=8
+            )
+        ),
+    )
     model.learn(8 * n)
     summary, _ = evaluate(model, f"obstacles-{n}", episodes=1, seed=0, **kw)
     assert summary.n_agents == n and 0 <= summary.success_rate <= 1
 
 
 def test_one_ego_policy_serves_every_team_size():
-    spaces = {n: make_env(f"obstacles-{n}", ego_nodes=12).observation_space("agent_0")
-              for n in (6, 24)}
+    spaces = {
+        n: make_env(f"obstacles-{n}", ego_nodes=12).observation_space("agent_0") for n in (6, 24)
+    }
     assert spaces[6] == spaces[24]
 
 

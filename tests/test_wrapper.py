@@ -52,9 +52,17 @@ def test_action_history_recorded():
 
 def test_make_vec_env_accepts_wrapped_factory_and_ppo_runs():
     env = make_vec_env(lambda: wrapped(), n_envs=2, seed=0)
-    model = PPO(MAFCOAPolicy, env, n_steps=16, batch_size=24, n_epochs=1, seed=0, device="cpu",
-                rollout_buffer_class=TeamRolloutBuffer,
-                policy_kwargs=dict(features_extractor_kwargs=dict(relative_positions="frame")))
+    model = PPO(
+        MAFCOAPolicy,
+        env,
+        n_steps=16,
+        batch_size=24,
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        rollout_buffer_class=TeamRolloutBuffer,
+        policy_kwargs=dict(features_extractor_kwargs=dict(relative_positions="frame")),
+    )
     model.learn(96)
     assert model.num_timesteps == 96
 
@@ -78,10 +86,16 @@ def test_custom_positions_and_obstacles():
     def obstacles(env, i):
         return np.full((2, 3), float(i)), np.array([1.0, 0.0])
 
-    env = wrapped(positions=positions, k_neighbors=1, obstacles=obstacles, max_obstacles=2,
-                  obstacle_features=3)
+    env = wrapped(
+        positions=positions,
+        k_neighbors=1,
+        obstacles=obstacles,
+        max_obstacles=2,
+        obstacle_features=3,
+    )
     obs, _ = env.reset(seed=0)
-    assert env.observation_space("agent_0")["obstacles"] == spaces.Box(-np.inf, np.inf, (2, 3),
-                                                                         np.float32)
+    assert env.observation_space("agent_0")["obstacles"] == spaces.Box(
+        -np.inf, np.inf, (2, 3), np.float32
+    )
     np.testing.assert_array_equal(obs["agent_2"]["obstacles"], np.full((2, 3), 2.0))
     assert obs["agent_0"]["adjacency"][2, 0] == 0 and obs["agent_0"]["adjacency"][2, 1] == 1

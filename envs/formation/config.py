@@ -17,8 +17,13 @@ ROTATIONS = ("best", "anchor", "fixed")
 RENDER_MODES = (None, "rgb_array")
 
 
-def _check_range(name: str, value: float, low: float | None = None, high: float | None = None,
-                 low_open: bool = False) -> None:
+def _check_range(
+    name: str,
+    value: float,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+) -> None:
     ok = True
     if low is not None:
         ok = value > low if low_open else value >= low
@@ -141,8 +146,13 @@ class FormationConfig:
             raise ValueError(f"rotation={self.rotation!r}: allowed {ROTATIONS}")
         if self.render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode={self.render_mode!r}: allowed {RENDER_MODES}")
-        for name in ("formation_radius", "agent_radius", "sensing_range", "step_size",
-                     "centre_speed"):
+        for name in (
+            "formation_radius",
+            "agent_radius",
+            "sensing_range",
+            "step_size",
+            "centre_speed",
+        ):
             _check_range(name, getattr(self, name), 0.0, low_open=True)
         _check_range("formation_radius", self.formation_radius, 0.0, 0.6, low_open=True)
         _check_range("agent_radius", self.agent_radius, 0.0, 0.2, low_open=True)
@@ -194,11 +204,12 @@ class FormationConfig:
     def max_path_length(self) -> float:
         """Longest centre path drawn: ``max_path_fraction * max_steps * centre_speed``, but never
         under 1.05 * ``min_travel`` (with short episodes the centre may then not arrive)."""
-        return max(self.max_path_fraction * self.max_steps * self.centre_speed,
-                   1.05 * self.min_travel)
+        return max(
+            self.max_path_fraction * self.max_steps * self.centre_speed, 1.05 * self.min_travel
+        )
 
     @classmethod
-    def from_kwargs(cls, **kwargs: Any) -> "FormationConfig":
+    def from_kwargs(cls, **kwargs: Any) -> FormationConfig:
         """Build a config, turning an unknown keyword into a ValueError that lists the valid ones."""
         names = [f.name for f in dataclasses.fields(cls) if f.init]
         for key in kwargs:
@@ -208,7 +219,7 @@ class FormationConfig:
                 raise ValueError(f"unknown keyword {key!r}{hint}; accepted: {', '.join(names)}")
         return cls(**kwargs)
 
-    def replace(self, **kwargs: Any) -> "FormationConfig":
+    def replace(self, **kwargs: Any) -> FormationConfig:
         """A copy with some fields changed (validated again)."""
         current = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}
         current.update(kwargs)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import gymnasium
@@ -32,8 +31,12 @@ class FormationEnv(ParallelEnv):
     arguments is in that module's docstring and in :class:`~envs.formation.config.FormationConfig`.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "name": "formation_v0", "render_fps": 10,
-                "is_parallelizable": True}
+    metadata = {
+        "render_modes": ["rgb_array"],
+        "name": "formation_v0",
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
 
     def __init__(self, config: FormationConfig | None = None, **kwargs: Any) -> None:
         if config is None:
@@ -48,23 +51,25 @@ class FormationEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._action_space = spaces.Discrete(N_ACTIONS)
         m, h, rows = config.max_obstacles, config.action_history, config.team_rows
-        self._obs_space = spaces.Dict({
-            "agent_index": spaces.Discrete(rows),
-            "team_obs": spaces.Box(-OBS_BOUND, OBS_BOUND, (rows, TEAM_OBS_FEATURES), np.float32),
-            "adjacency": spaces.Box(0.0, 1.0, (rows, rows), np.float32),
-            "team_actions": spaces.Box(0.0, 1.0, (rows, h, N_ACTIONS), np.float32),
-            "obstacles": spaces.Box(-OBS_BOUND, OBS_BOUND, (m, OBSTACLE_FEATURES), np.float32),
-            "obstacle_mask": spaces.Box(0.0, 1.0, (m,), np.float32),
-        })
+        self._obs_space = spaces.Dict(
+            {
+                "agent_index": spaces.Discrete(rows),
+                "team_obs": spaces.Box(
+                    -OBS_BOUND, OBS_BOUND, (rows, TEAM_OBS_FEATURES), np.float32
+                ),
+                "adjacency": spaces.Box(0.0, 1.0, (rows, rows), np.float32),
+                "team_actions": spaces.Box(0.0, 1.0, (rows, h, N_ACTIONS), np.float32),
+                "obstacles": spaces.Box(-OBS_BOUND, OBS_BOUND, (m, OBSTACLE_FEATURES), np.float32),
+                "obstacle_mask": spaces.Box(0.0, 1.0, (m,), np.float32),
+            }
+        )
         self.np_random, _ = seeding.np_random(None)
         self._needs_reset = True
 
     # ------------------------------------------------------------------ spaces
-    @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Dict:
         return self._obs_space
 
-    @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Discrete:
         return self._action_space
 
@@ -85,8 +90,7 @@ class FormationEnv(ParallelEnv):
         lo, hi = cfg.obstacle_range
         k = int(rng.integers(lo, hi + 1))
         self.obstacle_pos, self.obstacle_vel, self.obstacle_radius = self._spawn_obstacles(rng, k)
-        self.path = CentrePath.sample(
-            rng, cfg.box_half_width, cfg.min_travel, cfg.max_path_length)
+        self.path = CentrePath.sample(rng, cfg.box_half_width, cfg.min_travel, cfg.max_path_length)
         self.arc = 0.0
         self.centre = self.path.at(0.0)
         self.centre_vel = np.zeros(2)
@@ -97,7 +101,8 @@ class FormationEnv(ParallelEnv):
         self.steps_to_form: int | None = None
         self.success = False
         self.vertices, self.distances = assign_vertices(
-            self.pos, self.centre, cfg.formation_radius, cfg.rotation)
+            self.pos, self.centre, cfg.formation_radius, cfg.rotation
+        )
         self._needs_reset = False
         obs = self._observations()
         return obs, {a: {} for a in self.agents}
@@ -153,7 +158,8 @@ class FormationEnv(ParallelEnv):
 
         prev_d = self.distances
         self.vertices, self.distances = assign_vertices(
-            self.pos, self.centre, cfg.formation_radius, cfg.rotation)
+            self.pos, self.centre, cfg.formation_radius, cfg.rotation
+        )
         hit_obstacle, hit_agent = self._collisions()
         self.collisions_obstacle += hit_obstacle
         self.collisions_agent += hit_agent
@@ -207,11 +213,13 @@ class FormationEnv(ParallelEnv):
             v = np.asarray(value)
             if v.shape not in ((), (1,)) or not np.issubdtype(v.dtype, np.integer):
                 raise ValueError(
-                    f"action {value!r} of {a} is not in Discrete({N_ACTIONS}): need an integer")
+                    f"action {value!r} of {a} is not in Discrete({N_ACTIONS}): need an integer"
+                )
             v = int(v.reshape(()))
             if not 0 <= v < N_ACTIONS:
                 raise ValueError(
-                    f"action {v} of {a} is not in Discrete({N_ACTIONS}): allowed 0..{N_ACTIONS - 1}")
+                    f"action {v} of {a} is not in Discrete({N_ACTIONS}): allowed 0..{N_ACTIONS - 1}"
+                )
             act[self._index[a]] = v
         return act
 
@@ -224,8 +232,9 @@ class FormationEnv(ParallelEnv):
             max_speed = cfg.step_size / DT
             self.vel = self.vel * (1 - MPE_DAMPING) + direction * MPE_ACCEL / MPE_MASS * DT
             speed = np.linalg.norm(self.vel, axis=-1, keepdims=True)
-            self.vel = np.where(speed > max_speed, self.vel / np.maximum(speed, 1e-12) * max_speed,
-                                self.vel)
+            self.vel = np.where(
+                speed > max_speed, self.vel / np.maximum(speed, 1e-12) * max_speed, self.vel
+            )
             disp = self.vel * DT
         lim = 1.0 - cfg.agent_radius
         new = np.clip(self.pos + disp, -lim, lim)
@@ -282,8 +291,13 @@ class FormationEnv(ParallelEnv):
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
         cfg = self.config
         team = np.concatenate(
-            [self.pos, self.vel, self.centre - self.pos,
-             np.broadcast_to(self.centre_vel, self.pos.shape)], axis=-1,
+            [
+                self.pos,
+                self.vel,
+                self.centre - self.pos,
+                np.broadcast_to(self.centre_vel, self.pos.shape),
+            ],
+            axis=-1,
         ).astype(np.float32)
         adjacency = knn_adjacency(self.pos, cfg.k_neighbors, cfg.comm_range)
         hist = self.action_history
@@ -361,7 +375,9 @@ class FormationEnv(ParallelEnv):
     # ------------------------------------------------------------------ rendering
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
-            gymnasium.logger.warn("render() called without render_mode; pass render_mode='rgb_array'")
+            gymnasium.logger.warn(
+                "render() called without render_mode; pass render_mode='rgb_array'"
+            )
             return None
         if not hasattr(self, "pos"):
             raise RuntimeError("render() before reset()")

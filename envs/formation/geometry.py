@@ -94,8 +94,9 @@ def hop_distances(adjacency: np.ndarray, max_hops: int | None = None) -> np.ndar
     return hops
 
 
-def ego_subgraphs(adjacency: np.ndarray, positions: np.ndarray, hops: int,
-                  max_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+def ego_subgraphs(
+    adjacency: np.ndarray, positions: np.ndarray, hops: int, max_nodes: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Each agent's ego-centric subgraph: the nodes within ``hops`` hops, itself first, then by
     hop count and distance, capped at ``max_nodes``.
 
@@ -123,8 +124,9 @@ class CentrePath:
     keeps the whole formation inside the arena.
     """
 
-    def __init__(self, start: np.ndarray, control: np.ndarray, target: np.ndarray,
-                 samples: int = 256) -> None:
+    def __init__(
+        self, start: np.ndarray, control: np.ndarray, target: np.ndarray, samples: int = 256
+    ) -> None:
         t = np.linspace(0.0, 1.0, samples)[:, None]
         self.points = (1 - t) ** 2 * start + 2 * (1 - t) * t * control + t**2 * target
         seg = np.linalg.norm(np.diff(self.points, axis=0), axis=-1)
@@ -143,8 +145,14 @@ class CentrePath:
         return np.array([x, y])
 
     @classmethod
-    def sample(cls, rng: np.random.Generator, half_width: float, min_travel: float,
-               max_length: float, max_tries: int = 1000) -> "CentrePath":
+    def sample(
+        cls,
+        rng: np.random.Generator,
+        half_width: float,
+        min_travel: float,
+        max_length: float,
+        max_tries: int = 1000,
+    ) -> CentrePath:
         """Draw S, T (|T - S| >= min_travel) and a bend, all inside ``[-half_width, half_width]²``,
         with path length at most ``max_length`` (rejection sampling on the one stream ``rng``)."""
         for _ in range(max_tries):

@@ -23,7 +23,7 @@ EDGE = (120, 180, 120)
 PATH = (240, 200, 200)
 
 
-def draw_frame(env: "FormationEnv") -> np.ndarray:
+def draw_frame(env: FormationEnv) -> np.ndarray:
     """An RGB frame ``(size, size, 3)`` uint8: edges, centre path, target, vertices, obstacles, agents."""
     cfg = env.config
     size = cfg.render_size
@@ -33,7 +33,9 @@ def draw_frame(env: "FormationEnv") -> np.ndarray:
     def px(p: np.ndarray) -> tuple[float, float]:
         return ((p[0] + 1) / 2 * (size - 1), (1 - (p[1] + 1) / 2) * (size - 1))
 
-    def circle(p: np.ndarray, r: float, fill: Any = None, outline: Any = None, width: int = 1) -> None:
+    def circle(
+        p: np.ndarray, r: float, fill: Any = None, outline: Any = None, width: int = 1
+    ) -> None:
         x, y = px(p)
         rp = r / 2 * size
         draw.ellipse([x - rp, y - rp, x + rp, y + rp], fill=fill, outline=outline, width=width)
@@ -46,12 +48,17 @@ def draw_frame(env: "FormationEnv") -> np.ndarray:
         circle(v, cfg.agent_radius * 0.6, outline=VERTEX, width=2)
     t = px(env.path.target)
     s = size * 0.02
-    draw.polygon([(t[0], t[1] - s), (t[0] - s, t[1] + s), (t[0] + s, t[1] + s)], outline=CENTRE,
-                 width=2)
+    draw.polygon(
+        [(t[0], t[1] - s), (t[0] - s, t[1] + s), (t[0] + s, t[1] + s)], outline=CENTRE, width=2
+    )
     c = px(env.centre)
-    star = [(c[0] + (s if k % 2 == 0 else s / 2.5) * np.cos(np.pi / 2 + k * np.pi / 5),
-             c[1] - (s if k % 2 == 0 else s / 2.5) * np.sin(np.pi / 2 + k * np.pi / 5))
-            for k in range(10)]
+    star = [
+        (
+            c[0] + (s if k % 2 == 0 else s / 2.5) * np.cos(np.pi / 2 + k * np.pi / 5),
+            c[1] - (s if k % 2 == 0 else s / 2.5) * np.sin(np.pi / 2 + k * np.pi / 5),
+        )
+        for k in range(10)
+    ]
     draw.polygon(star, fill=CENTRE)
     for p, r in zip(env.obstacle_pos, env.obstacle_radius):
         circle(p, r, fill=OBSTACLE)
@@ -72,8 +79,9 @@ def write_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> 
     return path
 
 
-def record_episode(env: "FormationEnv", act: Callable[[dict], dict], path: str | Path,
-                   seed: int | None = None) -> tuple[Path, dict[str, Any]]:
+def record_episode(
+    env: FormationEnv, act: Callable[[dict], dict], path: str | Path, seed: int | None = None
+) -> tuple[Path, dict[str, Any]]:
     """Play one episode of ``env`` (render_mode ``"rgb_array"``) with ``act(observations) ->
     actions`` and write it as a GIF. Returns the path and the first agent's episode-end info."""
     if env.render_mode != "rgb_array":

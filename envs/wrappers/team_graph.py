@@ -56,10 +56,17 @@ class TeamGraphWrapper(BaseParallelWrapper):
     :param obstacle_features: D when ``obstacles`` is given.
     """
 
-    def __init__(self, env: ParallelEnv, positions: PositionFn | None = None,
-                 k_neighbors: int = 2, comm_range: float | None = None, action_history: int = 4,
-                 obstacles: ObstacleFn | None = None, max_obstacles: int = 1,
-                 obstacle_features: int = 6) -> None:
+    def __init__(
+        self,
+        env: ParallelEnv,
+        positions: PositionFn | None = None,
+        k_neighbors: int = 2,
+        comm_range: float | None = None,
+        action_history: int = 4,
+        obstacles: ObstacleFn | None = None,
+        max_obstacles: int = 1,
+        obstacle_features: int = 6,
+    ) -> None:
         super().__init__(env)
         agents = list(env.possible_agents)
         n = len(agents)
@@ -88,14 +95,20 @@ class TeamGraphWrapper(BaseParallelWrapper):
         self.history = np.full((n, action_history), -1, dtype=np.int64)
         self._agents = agents
         features = int(np.prod(obs_space.shape)) + 2
-        self._space = spaces.Dict({
-            "agent_index": spaces.Discrete(n),
-            "team_obs": spaces.Box(-np.inf, np.inf, (n, features), np.float32),
-            "adjacency": spaces.Box(0.0, 1.0, (n, n), np.float32),
-            "team_actions": spaces.Box(0.0, 1.0, (n, action_history, self.n_actions), np.float32),
-            "obstacles": spaces.Box(-np.inf, np.inf, (max_obstacles, obstacle_features), np.float32),
-            "obstacle_mask": spaces.Box(0.0, 1.0, (max_obstacles,), np.float32),
-        })
+        self._space = spaces.Dict(
+            {
+                "agent_index": spaces.Discrete(n),
+                "team_obs": spaces.Box(-np.inf, np.inf, (n, features), np.float32),
+                "adjacency": spaces.Box(0.0, 1.0, (n, n), np.float32),
+                "team_actions": spaces.Box(
+                    0.0, 1.0, (n, action_history, self.n_actions), np.float32
+                ),
+                "obstacles": spaces.Box(
+                    -np.inf, np.inf, (max_obstacles, obstacle_features), np.float32
+                ),
+                "obstacle_mask": spaces.Box(0.0, 1.0, (max_obstacles,), np.float32),
+            }
+        )
 
     def observation_space(self, agent: str) -> spaces.Dict:
         return self._space
@@ -113,8 +126,11 @@ class TeamGraphWrapper(BaseParallelWrapper):
             if a not in self._agents:
                 raise ValueError(f"action for unknown agent {a!r}")
             v = np.asarray(value)
-            if v.size != 1 or not np.issubdtype(v.dtype, np.integer) or not (
-                    0 <= int(v.reshape(())) < self.n_actions):
+            if (
+                v.size != 1
+                or not np.issubdtype(v.dtype, np.integer)
+                or not (0 <= int(v.reshape(())) < self.n_actions)
+            ):
                 raise ValueError(f"action {value!r} of {a} is not in {self.env.action_space(a)}")
         row = np.array([int(actions.get(a, -1)) for a in self._agents])
         self.history[:, :-1] = self.history[:, 1:].copy()
@@ -122,8 +138,10 @@ class TeamGraphWrapper(BaseParallelWrapper):
         obs, rewards, terms, truncs, infos = self.env.step(actions)
         live = [a for a in self._agents if a in obs]
         if live and len(live) != len(self._agents):
-            raise ValueError("team_graph_v0 needs a fixed agent set; agents left mid-episode: "
-                             f"{sorted(set(self._agents) - set(live))}")
+            raise ValueError(
+                "team_graph_v0 needs a fixed agent set; agents left mid-episode: "
+                f"{sorted(set(self._agents) - set(live))}"
+            )
         return (self._team(obs) if live else {}), rewards, terms, truncs, infos
 
     def _team(self, obs: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
@@ -146,15 +164,35 @@ class TeamGraphWrapper(BaseParallelWrapper):
                 rows, mask = self.obstacles_fn(self.env, i)
                 rows = np.asarray(rows, np.float32).reshape(m, d)
                 mask = np.asarray(mask, np.float32).reshape(m)
-            out[a] = {"agent_index": i, "team_obs": team, "adjacency": adj,
-                      "team_actions": onehot, "obstacles": rows, "obstacle_mask": mask}
+            out[a] = {
+                "agent_index": i,
+                "team_obs": team,
+                "adjacency": adj,
+                "team_actions": onehot,
+                "obstacles": rows,
+                "obstacle_mask": mask,
+            }
         return out
 
 
-def team_graph_v0(env: ParallelEnv, positions: PositionFn | None = None, k_neighbors: int = 2,
-                  comm_range: float | None = None, action_history: int = 4,
-                  obstacles: ObstacleFn | None = None, max_obstacles: int = 1,
-                  obstacle_features: int = 6) -> TeamGraphWrapper:
+def team_graph_v0(
+    env: ParallelEnv,
+    positions: PositionFn | None = None,
+    k_neighbors: int = 2,
+    comm_range: float | None = None,
+    action_history: int = 4,
+    obstacles: ObstacleFn | None = None,
+    max_obstacles: int = 1,
+    obstacle_features: int = 6,
+) -> TeamGraphWrapper:
     """Wrap ``env`` so each agent observes the MAFC-OA team Dict (see :class:`TeamGraphWrapper`)."""
-    return TeamGraphWrapper(env, positions, k_neighbors, comm_range, action_history, obstacles,
-                            max_obstacles, obstacle_features)
+    return TeamGraphWrapper(
+        env,
+        positions,
+        k_neighbors,
+        comm_range,
+        action_history,
+        obstacles,
+        max_obstacles,
+        obstacle_features,
+    )

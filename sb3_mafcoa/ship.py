@@ -1,0 +1,83 @@
+"""Copy a trained checkpoint into ``sb3_mafcoa/checkpoints/`` with a manifest entry.
+
+    python -m sb3_mafcoa ship logs/mafcoa/obstacles-3_1 --model best_model.zip --name mafcoa_obstacles-3
+
+The entry records the run's resolved config (its command), its training budget and wall time, a
+100-episode evaluation and a small seeded evaluation that the test suite repeats (the test asserts
+the shipped model still reaches that success).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_mafcoa.evaluation import evaluate
+from sb3_mafcoa.model_io import load_model
+
+CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
+TEST_EPISODES, TEST_SEED = 10, 5000
+
+
+def run_command(config: dict[str, Any]) -> str:
+    """The ``train`` command line that reproduces a run from its ``config.yml``."""
+    sets = []
+    for key in ("seed", "n_timesteps", "n_envs", "init_from"):
+        if config.get(key) is not None:
+            sets.append(f"--set {key}={config[key]}")
+    for key in ("env_kwargs", "policy_kwargs", "ppo"):
+        if config.get(key):
+            flow = yaml.safe_dump(config[key], default_flow_style=True).strip()
+            sets.append(f"--set '{key}={flow}'")
+    return (
+        f"python -m sb3_mafcoa train --algo {config['algo']} --scenario {config['scenario']} "
+        + " ".join(sets)
+    )
+
+
+def ship(
+    run_dir: str | Path,
+    model: str,
+    name: str,
+    scenario: str | None = None,
+    eval_env: dict[str, Any] | None = None,
+    episodes: int = 100,
+) -> dict[str, Any]:
+    """Copy ``run_dir/model`` to ``checkpoints/<name>.zip`` and write its manifest entry."""
+    run_dir = Path(run_dir)
+    config = yaml.safe_load((run_dir / "config.yml").read_text())
+    info_path = run_dir / "run_info.json"
+    info = json.loads(info_path.read_text()) if info_path.is_file() else {}
+    scenario = scenario or config["scenario"]
+    eval_env = dict(config.get("env_kwargs") or {}, **(eval_env or {}))
+    source = run_dir / model
+    policy = load_model(source)
+    full, _ = evaluate(policy, scenario, episodes, 1000, **eval_env)
+    small, _ = evaluate(policy, scenario, TEST_EPISODES, TEST_SEED, **eval_env)
+    CHECKPOINT_DIR.mkdir(exist_ok=True)
+    shutil.copyfile(source, CHECKPOINT_DIR / f"{name}.zip")
+    entry = {
+        "file": f"{name}.zip",
+        "from": str(source),
+        "command": run_command(config),
+        "agent_steps": int(policy.num_timesteps),
+        "train_wall_s": info.get("train_wall_s"),
+        "evaluation": asdict(full),
+        "test": {
+            "scenario": scenario,
+            "env_kwargs": eval_env,
+            "episodes": TEST_EPISODES,
+            "seed": TEST_SEED,
+            "success_rate": small.success_rate,
+        },
+    }
+    manifest_path = CHECKPOINT_DIR / "MANIFEST.json"
+    manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
+    manifest[name] = entry
+    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True))
+    return entry
