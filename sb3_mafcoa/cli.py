@@ -155,6 +155,32 @@ def cmd_ship(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.sweep import grid, report, run_sweep
+
+    trials = grid(args.algos, args.scenarios, args.seeds)
+    records = run_sweep(
+        trials,
+        Path(args.root),
+        args.set or [],
+        backend=args.backend,
+        address=args.address,
+        max_concurrent=args.max_concurrent,
+    )
+    failed = sum(r["status"].startswith("failed") for r in records)
+    print(f"[sweep] {len(records) - failed}/{len(records)} trials finished under {args.root}")
+    if not args.no_report:
+        print(report(Path(args.root), args.obstacles, args.episodes, args.seed, Path(args.out)))
+    return 1 if failed else 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.sweep import report
+
+    print(report(Path(args.root), args.obstacles, args.episodes, args.seed, Path(args.out)))
+    return 0
+
+
 def cmd_main(args: argparse.Namespace) -> int:
     """Train MAFC-OA on the default scenario, print the evaluation table, write a GIF."""
     from envs.formation.rendering import write_gif
@@ -247,6 +273,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--label", action="append", help="legend label per run (default: algo)")
     p.add_argument("--out", default="training_curves.png")
     p.set_defaults(func=cmd_plot)
+
+    def add_report_args(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--root", default="logs/sweep", help="sweep folder")
+        p.add_argument("--obstacles", type=int, nargs="+", default=[1, 3, 6, 12])
+        p.add_argument("--episodes", type=int, default=100)
+        p.add_argument("--seed", type=int, default=1000, help="first evaluation episode seed")
+        p.add_argument("--out", default="docs/results/multi_seed", help="OUT.md/.json/.png")
+
+    p = sub.add_parser("sweep", help="multi-seed grid of train runs (Ray Tune or sequential)")
+    p.add_argument("--algos", nargs="+", default=["mafcoa", "original"])
+    p.add_argument("--scenarios", nargs="+", default=["obstacles-3", "obstacles-6"])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="config override")
+    p.add_argument("--backend", choices=["ray", "sequential"], default="ray")
+    p.add_argument("--address", help="an existing Ray cluster (default: a local Ray instance)")
+    p.add_argument("--max-concurrent", type=int, help="trials at once (default: the CPUs)")
+    p.add_argument("--no-report", action="store_true", help="train only")
+    add_report_args(p)
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("report", help="(re-)aggregate a finished sweep without retraining")
+    add_report_args(p)
+    p.set_defaults(func=cmd_report)
+
     p = sub.add_parser("ship", help="copy a run's checkpoint into sb3_mafcoa/checkpoints/")
     p.add_argument("run", help="run folder")
     p.add_argument("--model", default="best_model.zip", help="zip inside the run folder")

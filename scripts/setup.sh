@@ -10,6 +10,6 @@ fi
 stamp=.venv/.sb3_mafcoa-installed
 if [ ! -f "$stamp" ] || [ setup.cfg -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ]; then
   .venv/bin/python -m pip install --quiet --upgrade pip
-  .venv/bin/python -m pip install --quiet -c constraints.txt -e ".[test,bench]"
+  .venv/bin/python -m pip install --quiet -c constraints.txt -e ".[test,bench,sweep]"
   touch "$stamp"
 fi
