@@ -30,9 +30,13 @@ def run_command(config: dict[str, Any]) -> str:
     for key in ("seed", "n_timesteps", "n_envs", "init_from"):
         if config.get(key) is not None:
             sets.append(f"--set {key}={config[key]}")
-    for key in ("env_kwargs", "policy_kwargs", "ppo"):
-        if config.get(key):
-            flow = yaml.safe_dump(config[key], default_flow_style=True).strip()
+    from sb3_mafcoa.config import PPO_DEFAULTS
+
+    ppo = {k: v for k, v in (config.get("ppo") or {}).items() if PPO_DEFAULTS.get(k) != v}
+    for key, value in (("env_kwargs", config.get("env_kwargs")),
+                       ("policy_kwargs", config.get("policy_kwargs")), ("ppo", ppo)):
+        if value:
+            flow = yaml.safe_dump(value, default_flow_style=True, width=10**6).strip()
             sets.append(f"--set '{key}={flow}'")
     return (
         f"python -m sb3_mafcoa train --algo {config['algo']} --scenario {config['scenario']} "

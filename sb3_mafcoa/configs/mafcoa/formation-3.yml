@@ -1,6 +1,6 @@
 # The README main job (python -m sb3_mafcoa main): MAFC-OA on formation-3.
 # Recipe of docs/experiments.md (E2/E4): frame-relative positions, 'best' rotation, shaped reward.
-n_timesteps: 600000
+n_timesteps: 1000000
 n_envs: 8
 eval_freq: 50000
 eval_episodes: 20
