@@ -351,3 +351,13 @@ def test_action_history_one_hot_oldest_first():
 
 def test_directions_match_mpe_order():
     np.testing.assert_array_equal(ACTION_DIRECTIONS, [[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]])
+
+
+def test_proximity_penalty_only_near_obstacles():
+    env = make_env("obstacles-3", n_obstacles=1, proximity_penalty=2.0, proximity_margin=0.1)
+    env.reset(seed=0)
+    env.pos = np.array([[0.0, 0.0], [0.6, 0.6], [-0.6, -0.6]])
+    _set_obstacles(env, [[0.15, 0.0]])  # clearance of agent 0: 0.15 - 0.05 - 0.05 = 0.05
+    np.testing.assert_allclose(env._proximity(), [0.5, 0.0, 0.0])
+    off = make_env("obstacles-3", n_obstacles=1)
+    assert off.config.proximity_penalty == 0.0

@@ -90,6 +90,10 @@ class FormationConfig:
         :attr:`max_path_length`.
     :param success_tol: vertex distance counted as "in formation"; None: 0.1 kinematic, 0.05 mpe.
     :param collision_penalty: reward subtracted per collision an agent is part of, per step.
+    :param proximity_penalty: weight of a dense avoidance term: per step, agent i loses
+        ``proximity_penalty * sum_o relu(proximity_margin - clearance_io) / proximity_margin``
+        over obstacles (clearance = surface-to-surface distance). 0 (default) turns it off.
+    :param proximity_margin: clearance below which the proximity term starts.
     :param success_bonus: reward added to every agent on success.
     :param progress_coef: weight of the potential-based term ``d_i(t-1) - d_i(t)``.
     :param individual_coef: weight of the agent's own ``-d_i`` beside the shared term.
@@ -120,6 +124,8 @@ class FormationConfig:
     max_path_fraction: float = 0.7
     success_tol: float | None = None
     collision_penalty: float = 1.0
+    proximity_penalty: float = 0.0
+    proximity_margin: float = 0.1
     success_bonus: float = 10.0
     progress_coef: float = 5.0
     individual_coef: float = 0.5
@@ -187,7 +193,9 @@ class FormationConfig:
         if self.success_tol is None:
             set_("success_tol", 0.1 if self.dynamics == "kinematic" else 0.05)
         _check_range("success_tol", self.success_tol, 0.0, low_open=True)
-        for name in ("collision_penalty", "success_bonus", "progress_coef", "individual_coef"):
+        _check_range("proximity_margin", self.proximity_margin, 0.0, low_open=True)
+        for name in ("collision_penalty", "success_bonus", "progress_coef", "individual_coef",
+                     "proximity_penalty"):
             _check_range(name, getattr(self, name), 0.0)
 
     @property

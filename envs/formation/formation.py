@@ -170,11 +170,13 @@ class FormationEnv(ParallelEnv):
         self.success = bool(clean and self.arrived and formed)
 
         d = self.distances
+        proximity = self._proximity() if cfg.proximity_penalty > 0 else 0.0
         rewards = (
             -np.clip(d, 0.0, 2.0).mean()
             - cfg.individual_coef * d
             + cfg.progress_coef * (prev_d - d)
             - cfg.collision_penalty * (hit_obstacle + hit_agent)
+            - cfg.proximity_penalty * proximity
             + cfg.success_bonus * self.success
         )
         terminated = self.success and cfg.terminate_on_success
@@ -275,6 +277,16 @@ class FormationEnv(ParallelEnv):
         else:
             hit_obstacle = np.zeros(len(self.pos), dtype=np.int64)
         return hit_obstacle, hit_agent
+
+    def _proximity(self) -> np.ndarray:
+        """Per agent: ``sum_o relu(margin - clearance) / margin`` over obstacles."""
+        if self.obstacle_pos.shape[0] == 0:
+            return np.zeros(len(self.pos))
+        margin = self.config.proximity_margin
+        diff = self.pos[:, None] - self.obstacle_pos[None]
+        clearance = (np.sqrt(np.einsum("ijk,ijk->ij", diff, diff)) - self.obstacle_radius[None]
+                     - self.config.agent_radius)
+        return (np.maximum(margin - clearance, 0.0) / margin).sum(axis=1)
 
     def _episode_info(self, i: int) -> dict[str, Any]:
         return {
