@@ -57,9 +57,10 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
     the actor reads the first ``actor_dim`` features (``[h_s || h_o]``), the critic all of them.
 
     When a batch holds whole teams laid out contiguously (as SuperSuit steps them and
-    :class:`~sb3_mafcoa.buffers.TeamRolloutBuffer` samples them) and ``relative_positions`` is not
-    ``"frame"``, each team's graph is computed once and every agent takes its own row; otherwise
-    each row runs its team's graph. Both give the same numbers.
+    :class:`~sb3_mafcoa.buffers.TeamRolloutBuffer` samples them), each team's graph is computed
+    once and every agent takes its own row; in ``"frame"`` mode this holds for the action network
+    only, since the observation network then depends on the receiver. Otherwise each row runs its
+    team's graph. Both give the same numbers (tested).
 
     :param observation_space: the team Dict observation of ``envs.formation_v0``.
     :param embed_dim: width of MLP1 (eq. 4) and of the read-outs h_s, h_a (FC4, FC7).
@@ -149,45 +150,47 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
         batch = team.shape[0]
         if not self.use_graph:
             adj = torch.eye(n, device=team.device, dtype=team.dtype).expand(batch, n, n)
+        shared = [team, adj] + ([actions] if self.action_attention else [])
+        groups = team_groups(index, shared, n) if self.team_batching else 0
 
-        team_tensors = [team, adj] + ([actions] if self.action_attention else [])
-        groups = 0
-        if self.team_batching and self.relative_positions != "frame":
-            groups = team_groups(index, team_tensors, n)
-        if groups:  # one graph pass per team; row g*N+i takes node i of team g
-            picked = [t[::n] for t in team_tensors]
-            nodes = self._graph_nodes(*picked)
-            graph_features = nodes.reshape(batch, -1)
+        # observation attention: per team, except in the receiver's frame (per row)
+        if groups and self.relative_positions != "frame":
+            h_s = self._observation_nodes(team[::n], adj[::n]).reshape(batch, -1)
         else:
             if self.relative_positions == "frame":
                 me = own_rows(team, index)[:, None, 0:2]
                 team = torch.cat([team[..., 0:2] - me, team[..., 2:]], dim=-1)
-                team_tensors[0] = team
-            nodes = self._graph_nodes(*team_tensors)
-            graph_features = own_rows(nodes, index)
+            h_s = own_rows(self._observation_nodes(team, adj), index)
 
         h_o = self._encode_obstacles(observations["obstacles"], observations["obstacle_mask"])
-        if self.action_attention:
-            h_s, h_a = graph_features.split(graph_features.shape[-1] // 2, dim=-1)
-            return torch.cat([h_s, h_o, h_a], dim=-1)
-        return torch.cat([graph_features, h_o], dim=-1)
+        if not self.action_attention:
+            return torch.cat([h_s, h_o], dim=-1)
+        # action attention reads no positions in "frame"/"none" modes: per team whenever grouped
+        positions = observations["team_obs"][..., 0:2]
+        if groups:
+            h_a = self._action_nodes(actions[::n], adj[::n], positions[::n]).reshape(batch, -1)
+        else:
+            h_a = own_rows(self._action_nodes(actions, adj, positions), index)
+        return torch.cat([h_s, h_o, h_a], dim=-1)
 
-    def _graph_nodes(self, team: Tensor, adj: Tensor, actions: Tensor | None = None) -> Tensor:
-        """Per-node ``[h_s || h_a]`` ``(B, N, ·)`` of teams ``(B, N, F)``."""
-        edge_attr = None
-        if self.relative_positions == "edge":
-            pos = team[..., 0:2]
-            edge_attr = pos.unsqueeze(1) - pos.unsqueeze(2)  # [b, i, j] = p_j - p_i
+    def _edge_attr(self, positions: Tensor) -> Tensor | None:
+        if self.relative_positions != "edge":
+            return None
+        return positions.unsqueeze(1) - positions.unsqueeze(2)  # [b, i, j] = p_j - p_i
+
+    def _observation_nodes(self, team: Tensor, adj: Tensor) -> Tensor:
+        """h_s of every node ``(B, N, embed_dim)`` of teams ``(B, N, F)``."""
+        edge_attr = self._edge_attr(team[..., 0:2])
         nodes = team
         if not self.absolute_positions and self.relative_positions != "frame":
             nodes = torch.cat([torch.zeros_like(team[..., 0:2]), team[..., 2:]], dim=-1)
-        h_s = self.observation_gat(self.mlp1(nodes), adj, edge_attr)
-        if actions is None:
-            return h_s
+        return self.observation_gat(self.mlp1(nodes), adj, edge_attr)
+
+    def _action_nodes(self, actions: Tensor, adj: Tensor, positions: Tensor) -> Tensor:
+        """h_a of every node ``(B, N, embed_dim)``: LSTM over each agent's H actions, then GAT."""
         b, n, h, a = actions.shape
         _, (last, _) = self.action_lstm(actions.reshape(b * n, h, a))
-        h_a = self.action_gat(last[-1].reshape(b, n, -1), adj, edge_attr)
-        return torch.cat([h_s, h_a], dim=-1)
+        return self.action_gat(last[-1].reshape(b, n, -1), adj, self._edge_attr(positions))
 
     def _encode_obstacles(self, obstacles: Tensor, mask: Tensor) -> Tensor:
         if self.obstacle_encoder == "lstm":

@@ -118,7 +118,7 @@ def test_team_actions_reach_the_critic_only():
     assert not torch.allclose(values_c, values)
 
 
-@pytest.mark.parametrize("relative", ["edge", "none"])
+@pytest.mark.parametrize("relative", ["edge", "none", "frame"])
 def test_team_batched_equals_per_row(relative):
     batched = make_policy(n_agents=6, relative_positions=relative)
     per_row = make_policy(n_agents=6, relative_positions=relative, team_batching=False)
