@@ -79,8 +79,8 @@ class TeamVecEnv(VecEnv):
         self.venv = venv
         self.n_agents = n_agents
         self.n_teams = n_teams
-        super().__init__(venv.num_envs, venv.observation_space, venv.action_space)
         self.render_mode = getattr(venv, "render_mode", None)
+        super().__init__(venv.num_envs, venv.observation_space, venv.action_space)
         self._pending_seed: int | None = (
             int(np.random.SeedSequence().generate_state(1)[0]) if seed is None else int(seed)
         )
