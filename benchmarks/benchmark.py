@@ -37,8 +37,8 @@ def _rate(fn, min_seconds: float) -> float:
             return done / elapsed
 
 
-def bench_formation(n: int, obstacles: int, seconds: float) -> float:
-    env = make_env("obstacles-3", n_agents=n, n_obstacles=obstacles)
+def _random_episode_rate(env, n: int, seconds: float) -> float:
+    """Agent-steps/s of seeded episodes of a ParallelEnv with uniformly random actions."""
     rng = np.random.default_rng(0)
     state = {"seed": 0}
 
@@ -52,6 +52,11 @@ def bench_formation(n: int, obstacles: int, seconds: float) -> float:
         return steps
 
     return _rate(episode, seconds)
+
+
+def bench_formation(n: int, obstacles: int, seconds: float) -> float:
+    env = make_env("obstacles-3", n_agents=n, n_obstacles=obstacles)
+    return _random_episode_rate(env, n, seconds)
 
 
 def bench_mpe2(n: int, seconds: float) -> float | None:
@@ -59,20 +64,7 @@ def bench_mpe2(n: int, seconds: float) -> float | None:
         from mpe2 import simple_formation_v1
     except ImportError:
         return None
-    env = simple_formation_v1.parallel_env(N=n, max_cycles=100)
-    rng = np.random.default_rng(0)
-    state = {"seed": 0}
-
-    def episode() -> int:
-        env.reset(seed=state["seed"])
-        state["seed"] += 1
-        steps = 0
-        while env.agents:
-            env.step({a: int(rng.integers(5)) for a in env.agents})
-            steps += n
-        return steps
-
-    return _rate(episode, seconds)
+    return _random_episode_rate(simple_formation_v1.parallel_env(N=n, max_cycles=100), n, seconds)
 
 
 def section_env(seconds: float) -> None:

@@ -33,8 +33,11 @@ def run_command(config: dict[str, Any]) -> str:
     from sb3_mafcoa.config import PPO_DEFAULTS
 
     ppo = {k: v for k, v in (config.get("ppo") or {}).items() if PPO_DEFAULTS.get(k) != v}
-    for key, value in (("env_kwargs", config.get("env_kwargs")),
-                       ("policy_kwargs", config.get("policy_kwargs")), ("ppo", ppo)):
+    for key, value in (
+        ("env_kwargs", config.get("env_kwargs")),
+        ("policy_kwargs", config.get("policy_kwargs")),
+        ("ppo", ppo),
+    ):
         if value:
             flow = yaml.safe_dump(value, default_flow_style=True, width=10**6).strip()
             sets.append(f"--set '{key}={flow}'")

@@ -10,7 +10,10 @@ SCRIPT = Path(__file__).parent.parent / "benchmarks" / "benchmark.py"
 def test_benchmark_env_and_latency_sections_print_tables():
     out = subprocess.run(
         [sys.executable, str(SCRIPT), "--only", "env", "--only", "latency", "--seconds", "0.2"],
-        capture_output=True, text=True, timeout=300, check=True,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
     ).stdout
     assert "| formation_v0 | 6 | 12 |" in out
     assert "| mpe2 simple_formation_v1 | 6 |" in out

@@ -194,8 +194,13 @@ class FormationConfig:
             set_("success_tol", 0.1 if self.dynamics == "kinematic" else 0.05)
         _check_range("success_tol", self.success_tol, 0.0, low_open=True)
         _check_range("proximity_margin", self.proximity_margin, 0.0, low_open=True)
-        for name in ("collision_penalty", "success_bonus", "progress_coef", "individual_coef",
-                     "proximity_penalty"):
+        for name in (
+            "collision_penalty",
+            "success_bonus",
+            "progress_coef",
+            "individual_coef",
+            "proximity_penalty",
+        ):
             _check_range(name, getattr(self, name), 0.0)
 
     @property

@@ -284,8 +284,11 @@ class FormationEnv(ParallelEnv):
             return np.zeros(len(self.pos))
         margin = self.config.proximity_margin
         diff = self.pos[:, None] - self.obstacle_pos[None]
-        clearance = (np.sqrt(np.einsum("ijk,ijk->ij", diff, diff)) - self.obstacle_radius[None]
-                     - self.config.agent_radius)
+        clearance = (
+            np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+            - self.obstacle_radius[None]
+            - self.config.agent_radius
+        )
         return (np.maximum(margin - clearance, 0.0) / margin).sum(axis=1)
 
     def _episode_info(self, i: int) -> dict[str, Any]:

@@ -175,24 +175,8 @@ class TeamGraphWrapper(BaseParallelWrapper):
         return out
 
 
-def team_graph_v0(
-    env: ParallelEnv,
-    positions: PositionFn | None = None,
-    k_neighbors: int = 2,
-    comm_range: float | None = None,
-    action_history: int = 4,
-    obstacles: ObstacleFn | None = None,
-    max_obstacles: int = 1,
-    obstacle_features: int = 6,
-) -> TeamGraphWrapper:
-    """Wrap ``env`` so each agent observes the MAFC-OA team Dict (see :class:`TeamGraphWrapper`)."""
-    return TeamGraphWrapper(
-        env,
-        positions,
-        k_neighbors,
-        comm_range,
-        action_history,
-        obstacles,
-        max_obstacles,
-        obstacle_features,
-    )
+def team_graph_v0(env: ParallelEnv, **kwargs: Any) -> TeamGraphWrapper:
+    """Wrap ``env`` so each agent observes the MAFC-OA team Dict; keywords as
+    :class:`TeamGraphWrapper` (``positions``, ``k_neighbors``, ``comm_range``, ``action_history``,
+    ``obstacles``, ``max_obstacles``, ``obstacle_features``)."""
+    return TeamGraphWrapper(env, **kwargs)
