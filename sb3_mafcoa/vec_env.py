@@ -152,8 +152,8 @@ def make_vec_env(
     """An SB3 ``VecEnv`` with one row per agent over ``n_envs`` copies of a team env.
 
     Built as SuperSuit's ``pettingzoo_env_to_vec_env_v1`` then ``concat_vec_envs_v1``, adapted by
-    :class:`TeamVecEnv` and wrapped in ``VecMonitor`` (episode records carry
-    :data:`EPISODE_INFO_KEYS` when the env reports them).
+    :class:`TeamVecEnv` and wrapped in ``VecMonitor`` (for the formation env, episode records
+    also carry :data:`EPISODE_INFO_KEYS`).
 
     :param env: a scenario name (``"obstacles-3"``; see :mod:`envs.scenarios`) or a factory
         returning a PettingZoo ``ParallelEnv`` (called with ``env_kwargs``).
@@ -184,7 +184,10 @@ def make_vec_env(
     )
     vec: VecEnv = TeamVecEnv(venv, n_agents=n_agents, n_teams=n_envs, seed=seed)
     if monitor:
-        vec = VecMonitor(vec, info_keywords=EPISODE_INFO_KEYS)
+        from envs.formation.formation import FormationEnv
+
+        keys = EPISODE_INFO_KEYS if isinstance(probe.unwrapped, FormationEnv) else ()
+        vec = VecMonitor(vec, info_keywords=keys)
     return vec
 
 

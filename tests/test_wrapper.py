@@ -63,8 +63,8 @@ def test_make_vec_env_accepts_wrapped_factory_and_ppo_runs():
         rollout_buffer_class=TeamRolloutBuffer,
         policy_kwargs=dict(features_extractor_kwargs=dict(relative_positions="frame")),
     )
-    model.learn(96)
-    assert model.num_timesteps == 96
+    model.learn(16 * 6 * 2)  # 32 steps: crosses the 25-step episode end
+    assert model.num_timesteps == 192 and len(model.ep_info_buffer) > 0
 
 
 def test_continuous_actions_rejected():
