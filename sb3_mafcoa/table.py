@@ -8,7 +8,7 @@ from pathlib import Path
 
 from sb3_mafcoa.algos import CLASSICAL
 from sb3_mafcoa.evaluation import evaluate
-from sb3_mafcoa.model_io import CheckpointError, checkpoint_spaces, load_model
+from sb3_mafcoa.model_io import checkpoint_spaces, load_model
 
 
 def run_table(
@@ -24,6 +24,7 @@ def run_table(
     obstacle count; the classical controller on every N. Writes ``out.md`` and ``out.json``.
 
     :param models: ``{name: [checkpoint, ...]}``; each checkpoint's team size is read from it.
+        A team size with no checkpoint gets a "no checkpoint" row.
     :return: the Markdown table and the JSON path.
     """
     by_size: dict[str, dict[int, str]] = {}
@@ -32,14 +33,16 @@ def run_table(
             obs_space, _ = checkpoint_spaces(path)
             n = int(obs_space["adjacency"].shape[0])
             by_size.setdefault(name, {})[n] = path
-        missing = [n for n in agents if n not in by_size.get(name, {})]
-        if missing:
-            raise CheckpointError(f"--model {name}: no checkpoint for team sizes {missing}")
+        by_size.setdefault(name, {})
     rows, records = [], []
     names = list(by_size) + ([CLASSICAL] if include_classical else [])
     for name in names:
         for n in agents:
             cells = []
+            if name != CLASSICAL and n not in by_size[name]:
+                rows.append(f"| {name} ({n}) | " + " | ".join("no checkpoint" for _ in obstacles)
+                            + " |")
+                continue
             for k in obstacles:
                 scenario = f"obstacles-{n}"
                 if name == CLASSICAL:
