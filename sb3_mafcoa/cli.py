@@ -266,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--out", default="table1")
+    p.add_argument("--no-classical", action="store_true", help="leave out the classical controller")
     p.set_defaults(func=cmd_table)
 
     p = sub.add_parser("plot", help="Fig. 5/6-style training curves of runs")
