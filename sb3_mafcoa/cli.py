@@ -194,13 +194,14 @@ def cmd_main(args: argparse.Namespace) -> int:
     print((run_dir / "final_eval.md").read_text())
     env = make_env(config.scenario, render_mode="rgb_array", **config.env_kwargs)
     best = run_dir / "best_model.zip"
-    model = load_model(run_dir / f"{config.scenario}.zip")
+    chosen = best if best.is_file() else run_dir / f"{config.scenario}.zip"
+    model = load_model(chosen)
     frames: list = []
     result = run_episode(env, model, config.final_eval_seed, frames=frames)
     gif = write_gif(frames, run_dir / "episode.gif")
     print(
-        f"GIF of seed {config.final_eval_seed}: {gif} (success={result.success}); "
-        f"best periodic model: {best if best.is_file() else 'none'}"
+        f"GIF of {chosen.name}, episode seed {config.final_eval_seed}: {gif} "
+        f"(success={result.success}, collisions={result.collisions})"
     )
     return 0
 

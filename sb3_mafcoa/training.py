@@ -183,11 +183,26 @@ def train(
         config.final_eval_seed,
         **config.env_kwargs,
     )
-    write_summaries([summary], run_dir / "final_eval", title=f"{config.algo} {run_dir.name}")
+    summaries = [summary]
+    best = run_dir / "best_model.zip"
+    if best.is_file():  # chosen on the periodic-eval seeds, evaluated here on disjoint ones
+        best_summary, _ = evaluate(
+            PPO.load(best, device="cpu"),
+            config.scenario,
+            config.final_eval_episodes,
+            config.final_eval_seed,
+            **config.env_kwargs,
+        )
+        summaries.append(best_summary)
+    title = f"{config.algo} {run_dir.name}: final model" + (
+        ", then best_model.zip" if len(summaries) > 1 else ""
+    )
+    write_summaries(summaries, run_dir / "final_eval", title=title)
     timing = {
         "train_wall_s": elapsed,
         "agent_steps": int(model.num_timesteps),
         "final_eval": asdict(summary),
+        "best_model_eval": asdict(summaries[1]) if len(summaries) > 1 else None,
     }
     (run_dir / "run_info.json").write_text(json.dumps(timing, indent=2))
     if verbose:
