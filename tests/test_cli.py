@@ -71,6 +71,8 @@ def test_cli_end_to_end(tmp_path, capsys):
         "train/value_loss",
     ):
         assert key in header, key
+    # the final model, then best_model.zip, each on the final-eval seeds
+    assert (run / "final_eval.md").read_text().count("| obstacles-3 |") == 2
     config = yaml.safe_load((run / "config.yml").read_text())
     assert config["n_timesteps"] == 1200 and config["ppo"]["n_steps"] == 100
 
