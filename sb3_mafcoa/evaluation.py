@@ -98,6 +98,58 @@ def run_episode(
         info = infos
         if frames is not None:
             frames.append(env.render())
+    return _episode_result(seed, info, agents, total)
+
+
+def run_episodes_batched(
+    make: Any,
+    policy: Predictor,
+    seed: int,
+    episodes: int,
+    deterministic: bool = True,
+    batch: int = 10,
+) -> list[EpisodeResult]:
+    """Play episodes ``seed .. seed + episodes - 1`` with up to ``batch`` envs in lockstep; the
+    live teams' observations go to ``predict`` as one batch (teams contiguous)."""
+    if batch < 1:
+        raise ValueError(f"batch={batch}: must be >= 1")
+    envs = [make() for _ in range(min(batch, episodes))]
+    results: dict[int, EpisodeResult] = {}
+    pending = list(range(episodes))
+    live: dict[int, dict] = {}  # env slot -> state of its episode
+
+    def start(slot: int) -> None:
+        k = pending.pop(0)
+        obs, _ = envs[slot].reset(seed=seed + k)
+        live[slot] = {"k": k, "obs": obs, "agents": envs[slot].agents[:], "total": 0.0}
+
+    for slot in range(len(envs)):
+        start(slot)
+    while live:
+        slots = sorted(live)
+        stacked = [stack_observations(live[s]["obs"], live[s]["agents"]) for s in slots]
+        batch_obs = {key: np.concatenate([b[key] for b in stacked]) for key in stacked[0]}
+        actions, _ = policy.predict(batch_obs, deterministic=deterministic)
+        offset = 0
+        for s in slots:
+            state, env = live[s], envs[s]
+            agents = state["agents"]
+            act = actions[offset : offset + len(agents)]
+            offset += len(agents)
+            obs, rewards, _, _, infos = env.step({a: int(act[i]) for i, a in enumerate(agents)})
+            state["obs"] = obs
+            state["total"] += float(np.mean(list(rewards.values())))
+            if not env.agents:
+                results[state["k"]] = _episode_result(
+                    seed + state["k"], infos, agents, state["total"]
+                )
+                del live[s]
+                if pending:
+                    start(s)
+    return [results[k] for k in range(episodes)]
+
+
+def _episode_result(seed: int, info: dict, agents: list[str], total: float) -> EpisodeResult:
     first = info[agents[0]]
     return EpisodeResult(
         seed=seed,
@@ -120,18 +172,23 @@ def evaluate(
     episodes: int = 100,
     seed: int = 1000,
     deterministic: bool = True,
+    batch: int = 10,
     **env_kwargs: Any,
 ) -> tuple[EvaluationSummary, list[EpisodeResult]]:
     """Evaluate ``policy`` on ``episodes`` episodes seeded ``seed, seed + 1, ...``.
 
     :param policy: anything with SB3's ``predict`` (a PPO model, its policy, the controller).
     :param scenario: scenario name; ``env_kwargs`` override it (e.g. ``n_obstacles=6``).
+    :param batch: episodes stepped side by side, all teams' actions from one ``predict`` call
+        (1: one episode at a time). Episode k is seeded ``seed + k`` either way.
     """
     if episodes < 1:
         raise ValueError(f"episodes={episodes}: must be >= 1")
     env = make_env(scenario, **env_kwargs)
     start = time.perf_counter()
-    results = [run_episode(env, policy, seed + k, deterministic) for k in range(episodes)]
+    results = run_episodes_batched(
+        lambda: make_env(scenario, **env_kwargs), policy, seed, episodes, deterministic, batch
+    )
     summary = EvaluationSummary(
         scenario=scenario,
         n_agents=env.config.n_agents,

@@ -40,8 +40,9 @@ def run_table(
         for n in agents:
             cells = []
             if name != CLASSICAL and n not in by_size[name]:
-                rows.append(f"| {name} ({n}) | " + " | ".join("no checkpoint" for _ in obstacles)
-                            + " |")
+                rows.append(
+                    f"| {name} ({n}) | " + " | ".join("no checkpoint" for _ in obstacles) + " |"
+                )
                 continue
             for k in obstacles:
                 scenario = f"obstacles-{n}"
