@@ -1,4 +1,4 @@
-"""``python -m sb3_mafcoa {main,train,evaluate,render,table,plot}`` (also ``sb3-mafcoa``).
+"""``python -m sb3_mafcoa {main,train,evaluate,render,table,plot,sweep,report,ship}`` (also
 
 Bad input (unknown scenario, missing or foreign checkpoint, config typo) ends with a one-line
 ``error: ...`` on stderr and exit code 2, not a traceback.
