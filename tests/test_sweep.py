@@ -9,6 +9,18 @@ import yaml
 
 from sb3_mafcoa.sweep import aggregate, bootstrap_ci, grid, markdown, report, run_sweep
 
+#: a seconds-long training budget for sweep trials
+TINY = [
+    "n_timesteps=600",
+    "n_envs=2",
+    "ppo.n_steps=100",
+    "ppo.batch_size=60",
+    "ppo.n_epochs=1",
+    "eval_freq=0",
+    "final_eval_episodes=1",
+    "checkpoint_freq=0",
+]
+
 
 def test_bootstrap_ci_brackets_the_mean_and_degenerates():
     low, high = bootstrap_ci([0.2, 0.4, 0.9, 0.5])
@@ -66,14 +78,7 @@ def test_tiny_sweep_end_to_end(tmp_path):
     except ImportError:
         backend = "sequential"
     tiny = [
-        "n_timesteps=600",
-        "n_envs=2",
-        "ppo.n_steps=100",
-        "ppo.batch_size=60",
-        "ppo.n_epochs=1",
-        "eval_freq=0",
-        "final_eval_episodes=1",
-        "checkpoint_freq=0",
+        *TINY,
         "policy_kwargs={features_extractor_kwargs: {embed_dim: 8, gat_heads: 1, "
         "gat_head_dim: 8, lstm_dim: 8, action_lstm_dim: 4}}",
     ]
@@ -89,16 +94,7 @@ def test_tiny_sweep_end_to_end(tmp_path):
 def test_failed_trial_is_reported_then_resumed(tmp_path, monkeypatch):
     from sb3_mafcoa import sweep
 
-    tiny = [
-        "n_timesteps=600",
-        "n_envs=2",
-        "ppo.n_steps=100",
-        "ppo.batch_size=60",
-        "ppo.n_epochs=1",
-        "eval_freq=0",
-        "final_eval_episodes=1",
-        "checkpoint_freq=0",
-    ]
+    tiny = TINY
     trial = grid(["ippo"], ["formation-3"], [0])
 
     def boom(*args, **kwargs):
