@@ -131,6 +131,7 @@ def cmd_table(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         seed=args.seed,
         out=args.out,
+        include_classical=not args.no_classical,
     )
     print(md)
     print(f"wrote {args.out}.md and {json_path}")

@@ -125,6 +125,26 @@ def test_cli_end_to_end(tmp_path, capsys):
     )
     md = table.with_suffix(".md").read_text()
     assert "mafcoa (3)" in md and "classical (3)" in md
+    assert (
+        main(
+            [
+                "table",
+                "--model",
+                f"mafcoa={model}",
+                "--agents",
+                "3",
+                "--obstacles",
+                "1",
+                "--episodes",
+                "1",
+                "--no-classical",
+                "--out",
+                str(table),
+            ]
+        )
+        == 0
+    )
+    assert "classical" not in table.with_suffix(".md").read_text()
     assert main(["plot", str(run), "--out", str(tmp_path / "curves.png")]) == 0
     assert (tmp_path / "curves.png").stat().st_size > 0
 
