@@ -105,45 +105,23 @@ def test_cli_end_to_end(tmp_path, capsys):
     )
     assert (tmp_path / "ep.gif").stat().st_size > 0
     table = tmp_path / "table"
-    assert (
-        main(
-            [
-                "table",
-                "--model",
-                f"mafcoa={model}",
-                "--agents",
-                "3",
-                "--obstacles",
-                "1",
-                "--episodes",
-                "1",
-                "--out",
-                str(table),
-            ]
-        )
-        == 0
-    )
+    table_args = [
+        "table",
+        "--model",
+        f"mafcoa={model}",
+        "--agents",
+        "3",
+        "--obstacles",
+        "1",
+        "--episodes",
+        "1",
+        "--out",
+        str(table),
+    ]
+    assert main(table_args) == 0
     md = table.with_suffix(".md").read_text()
     assert "mafcoa (3)" in md and "classical (3)" in md
-    assert (
-        main(
-            [
-                "table",
-                "--model",
-                f"mafcoa={model}",
-                "--agents",
-                "3",
-                "--obstacles",
-                "1",
-                "--episodes",
-                "1",
-                "--no-classical",
-                "--out",
-                str(table),
-            ]
-        )
-        == 0
-    )
+    assert main([*table_args, "--no-classical"]) == 0
     assert "classical" not in table.with_suffix(".md").read_text()
     assert main(["plot", str(run), "--out", str(tmp_path / "curves.png")]) == 0
     assert (tmp_path / "curves.png").stat().st_size > 0
