@@ -72,6 +72,8 @@ class TrainConfig:
     :param init_from: a checkpoint whose policy weights start this run (a curriculum step, e.g.
         formation-3 -> obstacles-3). MAFC-OA's weights do not depend on N, so a checkpoint for
         another team size also works when the policy sizes match.
+    :param imitation: DAgger warm start from the classical controller before PPO (keys of
+        :data:`sb3_mafcoa.imitation.IMITATION_DEFAULTS`; ``{}`` for the defaults, None: off).
     """
 
     algo: str = "mafcoa"
@@ -92,6 +94,7 @@ class TrainConfig:
     final_eval_seed: int = 1000
     torch_threads: int = 1
     init_from: str | None = None
+    imitation: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         algo_spec(self.algo)
@@ -115,6 +118,12 @@ class TrainConfig:
                 raise ConfigError(f"{name}={value!r}: must be an integer >= 0")
         if self.init_from is not None and not Path(self.init_from).is_file():
             raise ConfigError(f"init_from={self.init_from!r}: checkpoint not found")
+        if self.imitation is not None:
+            from sb3_mafcoa.imitation import imitation_settings
+
+            if not isinstance(self.imitation, dict):
+                raise ConfigError(f"imitation={self.imitation!r}: must be a mapping or null")
+            self.imitation = imitation_settings(self.imitation)
         for key in self.ppo:
             if key not in PPO_KEYS:
                 raise ConfigError(f"unknown PPO key ppo.{key}{_hint(key, PPO_KEYS)}")

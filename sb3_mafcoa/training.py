@@ -134,6 +134,8 @@ def train(
         if config.init_from:
             init_weights(model, config.init_from)
     model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
+    if config.imitation is not None and not resume:
+        warm_start(model, config, run_dir, verbose)
 
     saver = CheckpointSaver(run_dir, config.checkpoint_freq)
     callbacks: list = [IndicatorCallback(), saver]
@@ -201,6 +203,7 @@ def train(
     timing = {
         "train_wall_s": elapsed,
         "agent_steps": int(model.num_timesteps),
+        **_imitation_totals(run_dir),
         "final_eval": asdict(summary),
         "best_model_eval": asdict(summaries[1]) if len(summaries) > 1 else None,
     }
@@ -209,6 +212,31 @@ def train(
         print(f"[train] done in {elapsed:.0f}s; model {final}", flush=True)
     env.close()
     return run_dir
+
+
+def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) -> None:
+    """DAgger from the classical controller (``config.imitation``); writes ``imitation.json``
+    and the warm-started policy as ``imitation.zip``."""
+    from envs.controller import PotentialFieldController
+    from envs.scenarios import scenario_config
+    from sb3_mafcoa.imitation import dagger_warm_start
+
+    expert = PotentialFieldController(scenario_config(config.scenario, **config.env_kwargs))
+    imitation_log = configure(str(run_dir / "imitation"), ["csv"])
+    history = dagger_warm_start(
+        model, expert, **config.imitation, verbose=verbose, logger=imitation_log
+    )
+    (run_dir / "imitation.json").write_text(json.dumps(history, indent=2))
+    atomic_save(model, run_dir / "imitation.zip")
+
+
+def _imitation_totals(run_dir: Path) -> dict[str, Any]:
+    """Agent-steps and wall time of the DAgger warm start, if the run had one."""
+    path = run_dir / "imitation.json"
+    if not path.is_file():
+        return {}
+    last = json.loads(path.read_text())[-1]
+    return {"imitation_agent_steps": last["agent_steps"], "imitation_wall_s": last["wall_s"]}
 
 
 def init_weights(model: PPO, checkpoint: str | Path) -> None:

@@ -1,0 +1,218 @@
+"""DAgger warm start: teach a PPO policy to imitate the classical controller before PPO.
+
+The policy (any SB3 actor-critic on the team vec env; MAFC-OA's extractor is unchanged) is trained
+by cross-entropy on the :class:`~envs.controller.PotentialFieldController`'s action for every
+visited observation (Ross et al. 2011, DAgger): the first iteration follows the expert, later ones
+follow the learner and keep labelling with the expert, and every iteration trains on all data so
+far. The value head is fitted at the same time on the discounted return of the visited rewards
+(as the vec env hands them out, i.e. normalised by ``VecNormalize``), so PPO starts with a critic
+that matches the warm policy instead of undoing it.
+
+Why hand-written: the `imitation` library (HumanCompatibleAI, 1.0.1) pins
+``stable-baselines3~=2.2`` and ``gymnasium~=0.29``, older than this stack, and its batches would
+not keep a team's rows together (MAFC-OA computes each team once). The loop below is SB3's own
+``policy.evaluate_actions`` plus Adam.
+
+The environment interaction of the warm start is not counted in ``model.num_timesteps``; it is
+logged (``imitation/agent_steps``) and written to ``imitation.json`` by the trainer.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_mafcoa.config import ConfigError
+
+IMITATION_DEFAULTS: dict[str, Any] = {
+    "iterations": 4,
+    "steps_per_iteration": 1000,
+    "epochs": 4,
+    "batch_size": 512,
+    "learning_rate": 1e-3,
+    "value_coef": 0.5,
+}
+
+
+def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
+    """Defaults merged with ``settings``; unknown keys and bad values raise :class:`ConfigError`."""
+    for key in settings:
+        if key not in IMITATION_DEFAULTS:
+            raise ConfigError(
+                f"unknown imitation key {key!r}; accepted: {', '.join(IMITATION_DEFAULTS)}"
+            )
+    merged = {**IMITATION_DEFAULTS, **settings}
+    for key in ("iterations", "steps_per_iteration", "epochs", "batch_size"):
+        value = merged[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"imitation.{key}={value!r}: must be an integer >= 1")
+    for key in ("learning_rate", "value_coef"):
+        value = merged[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+            raise ConfigError(f"imitation.{key}={value!r}: must be a number >= 0")
+    return merged
+
+
+def discounted_returns(rewards: np.ndarray, dones: np.ndarray, gamma: float) -> np.ndarray:
+    """Return-to-go of ``(T, rows)`` rewards, cut at episode ends (``dones[t]`` ends step t);
+    the last segment is not bootstrapped."""
+    out = np.zeros_like(rewards)
+    running = np.zeros(rewards.shape[1], dtype=rewards.dtype)
+    for t in range(len(rewards) - 1, -1, -1):
+        running = rewards[t] + gamma * running * (1.0 - dones[t])
+        out[t] = running
+    return out
+
+
+def _imitation_terms(
+    policy: ActorCriticPolicy, obs: dict[str, torch.Tensor], labels: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Log-probability of the expert's actions, values and the policy's modes.
+
+    SB3's ``evaluate_actions`` with one change: the value head reads *detached* features, so the
+    value regression trains the critic head only. Its targets can be large while the critic is
+    untrained, and through a shared extractor they would swamp the imitation signal (design doc
+    §5b saw the same with PPO's value loss).
+    """
+    features = policy.extract_features(obs)
+    pi_features, vf_features = (features, features) if policy.share_features_extractor else features
+    distribution = policy._get_action_dist_from_latent(
+        policy.mlp_extractor.forward_actor(pi_features)
+    )
+    values = policy.value_net(policy.mlp_extractor.forward_critic(vf_features.detach()))
+    with torch.no_grad():
+        predicted = distribution.mode()
+    return distribution.log_prob(labels), values.flatten(), predicted
+
+
+def _rollout(
+    model: PPO, expert: Any, env: VecEnv, obs: dict, steps: int, follow_expert: bool
+) -> tuple[dict, dict[str, np.ndarray], list[dict]]:
+    """``steps`` vec-env steps; returns the next observation, the data (leading dims
+    ``(steps, rows)``) and the finished episodes' info dicts."""
+    keys = list(obs)
+    stored: dict[str, list] = {k: [] for k in [*keys, "labels", "rewards", "dones"]}
+    episodes = []
+    for _ in range(steps):
+        labels, _ = expert.predict(obs)
+        if follow_expert:
+            actions = labels
+        else:
+            actions, _ = model.predict(obs, deterministic=False)
+        for k in keys:
+            stored[k].append(np.array(obs[k], copy=True))
+        stored["labels"].append(np.asarray(labels))
+        obs, rewards, dones, infos = env.step(actions)
+        stored["rewards"].append(np.asarray(rewards, dtype=np.float32))
+        stored["dones"].append(np.asarray(dones, dtype=np.float32))
+        episodes.extend(i for i, d in zip(infos, dones) if d and "success" in i)
+    return obs, {k: np.stack(v) for k, v in stored.items()}, episodes
+
+
+def dagger_warm_start(
+    model: PPO,
+    expert: Any,
+    iterations: int = 4,
+    steps_per_iteration: int = 1000,
+    epochs: int = 4,
+    batch_size: int = 512,
+    learning_rate: float = 1e-3,
+    value_coef: float = 0.5,
+    verbose: bool = True,
+    logger: Any = None,
+) -> list[dict[str, float]]:
+    """Train ``model.policy`` to imitate ``expert`` on ``model``'s own vec env (DAgger).
+
+    :param model: a PPO model whose env lays each team's rows out contiguously (our vec env).
+    :param expert: anything with SB3's ``predict(observation) -> (actions, state)``.
+    :param iterations: DAgger rounds; round 0 follows the expert, the rest the learner.
+    :param steps_per_iteration: vec-env steps per round (each is ``env.num_envs`` agent-steps).
+    :param epochs: passes over all data gathered so far, per round.
+    :param batch_size: rows per minibatch, rounded down to whole teams.
+    :param learning_rate: Adam's step size (a fresh optimiser; PPO's is left as it was).
+    :param value_coef: weight of the value regression beside the cross-entropy.
+    :param verbose: print one line per round.
+    :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
+    :return: one record per round: agent-steps so far, accuracy, losses, learner success.
+    """
+    env = model.get_env()
+    if env is None:
+        raise ValueError("dagger_warm_start needs a model with an env")
+    n = int(env.observation_space["adjacency"].shape[0])
+    rows = env.num_envs
+    teams = rows // n
+    gamma = float(model.gamma)
+    policy = model.policy
+    optimizer = torch.optim.Adam(policy.parameters(), lr=learning_rate)
+    dataset: dict[str, list[np.ndarray]] = {}
+    history: list[dict[str, float]] = []
+    obs = env.reset()
+    agent_steps = 0
+    start = time.perf_counter()
+    for it in range(iterations):
+        obs, data, episodes = _rollout(model, expert, env, obs, steps_per_iteration, it == 0)
+        agent_steps += steps_per_iteration * rows
+        data["returns"] = discounted_returns(data.pop("rewards"), data.pop("dones"), gamma)
+        for k, v in data.items():
+            dataset.setdefault(k, []).append(v.reshape(-1, *v.shape[2:]))
+        flat = {k: np.concatenate(v) for k, v in dataset.items()}
+        total_steps = len(flat["labels"]) // rows
+        per_batch = max(1, batch_size // n)
+        policy.set_training_mode(True)
+        losses, correct, seen = [], 0, 0
+        for _ in range(epochs):
+            # row index = step * rows + team * n + agent: shuffle (step, team) pairs
+            pairs = np.random.permutation(total_steps * teams)
+            for s in range(0, len(pairs), per_batch):
+                chunk = pairs[s : s + per_batch]
+                idx = (chunk[:, None] * n + np.arange(n)[None]).ravel()
+                batch = {
+                    k: torch.as_tensor(flat[k][idx], device=policy.device)
+                    for k in flat
+                    if k not in ("labels", "returns")
+                }
+                labels = torch.as_tensor(flat["labels"][idx], device=policy.device).long()
+                returns = torch.as_tensor(flat["returns"][idx], device=policy.device)
+                log_prob, values, predicted = _imitation_terms(policy, batch, labels)
+                loss = -log_prob.mean() + value_coef * torch.nn.functional.mse_loss(values, returns)
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+                losses.append(loss.item())
+                correct += int((predicted == labels).sum())
+                seen += len(labels)
+        policy.set_training_mode(False)
+        record = {
+            "iteration": it,
+            "agent_steps": agent_steps,
+            "dataset_rows": len(flat["labels"]),
+            "loss": float(np.mean(losses)),
+            "accuracy": correct / max(seen, 1),
+            "episodes": len(episodes) // n,
+            "rollout_success": float(np.mean([e["success"] for e in episodes]))
+            if episodes
+            else float("nan"),
+            "follows": "expert" if it == 0 else "learner",
+            "wall_s": time.perf_counter() - start,
+        }
+        history.append(record)
+        if logger is not None:
+            for k in ("agent_steps", "loss", "accuracy", "rollout_success"):
+                logger.record(f"imitation/{k}", record[k])
+            logger.dump(step=it)
+        if verbose:
+            print(
+                f"[dagger] round {it + 1}/{iterations} ({record['follows']}): "
+                f"{agent_steps} agent-steps, {record['dataset_rows']} rows, "
+                f"accuracy {record['accuracy']:.3f}, loss {record['loss']:.3f}, "
+                f"rollout success {record['rollout_success']:.2f} "
+                f"({record['episodes']} episodes), {record['wall_s']:.0f}s",
+                flush=True,
+            )
+    return history

@@ -1,0 +1,100 @@
+"""DAgger warm start from the classical controller (sb3_mafcoa.imitation)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+
+from envs.controller import PotentialFieldController
+from envs.scenarios import scenario_config
+from sb3_mafcoa import MAFCOAPolicy, make_vec_env
+from sb3_mafcoa.buffers import TeamRolloutBuffer
+from sb3_mafcoa.config import ConfigError, load_config
+from sb3_mafcoa.imitation import (
+    _rollout,
+    dagger_warm_start,
+    discounted_returns,
+    imitation_settings,
+)
+from sb3_mafcoa.training import train
+
+
+def test_discounted_returns_cut_at_episode_ends():
+    rewards = np.array([[1.0], [1.0], [1.0], [1.0]], dtype=np.float32)
+    dones = np.array([[0.0], [1.0], [0.0], [0.0]], dtype=np.float32)
+    got = discounted_returns(rewards, dones, 0.5)
+    np.testing.assert_allclose(got[:, 0], [1.5, 1.0, 1.5, 1.0])
+
+
+def test_settings_are_validated():
+    assert imitation_settings({})["iterations"] >= 1
+    with pytest.raises(ConfigError, match="unknown imitation key 'epoch'"):
+        imitation_settings({"epoch": 2})
+    with pytest.raises(ConfigError, match="imitation.iterations=0"):
+        imitation_settings({"iterations": 0})
+    with pytest.raises(ConfigError, match="imitation=3"):
+        load_config("mafcoa", "formation-3", None, ["imitation=3"])
+
+
+def _expert_nll(model: PPO, expert: PotentialFieldController, data: dict) -> float:
+    """Mean negative log-likelihood of the expert's labels under the policy."""
+    obs = {
+        k: torch.as_tensor(v) for k, v in data.items() if k not in ("labels", "rewards", "dones")
+    }
+    with torch.no_grad():
+        log_prob = model.policy.get_distribution(obs).log_prob(torch.as_tensor(data["labels"]))
+    return float(-log_prob.mean())
+
+
+def test_dagger_teaches_the_expert_actions():
+    env = make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3)
+    model = PPO(
+        MAFCOAPolicy,
+        env,
+        seed=0,
+        n_steps=32,
+        batch_size=48,
+        rollout_buffer_class=TeamRolloutBuffer,
+        policy_kwargs={"features_extractor_kwargs": {"embed_dim": 32, "lstm_dim": 16}},
+    )
+    expert = PotentialFieldController(scenario_config("obstacles-3", n_obstacles=3))
+    held_out_env = make_vec_env("obstacles-3", n_envs=2, seed=123, n_obstacles=3)
+    _, held_out, _ = _rollout(model, expert, held_out_env, held_out_env.reset(), 100, True)
+    held_out = {k: v.reshape(-1, *v.shape[2:]) for k, v in held_out.items()}
+    before = _expert_nll(model, expert, held_out)
+    history = dagger_warm_start(
+        model, expert, iterations=2, steps_per_iteration=150, epochs=6, verbose=False
+    )
+    after = _expert_nll(model, expert, held_out)
+    assert [h["follows"] for h in history] == ["expert", "learner"]
+    assert history[-1]["agent_steps"] == 2 * 150 * 6
+    assert history[-1]["dataset_rows"] == 2 * 150 * 6
+    assert after < before - 0.3, (before, after)
+
+
+def test_train_with_imitation_writes_its_record(tmp_path):
+    config = load_config(
+        "mafcoa",
+        "formation-3",
+        None,
+        [
+            "n_timesteps=96",
+            "n_envs=2",
+            "eval_freq=0",
+            "final_eval_episodes=1",
+            "ppo.n_steps=16",
+            "ppo.batch_size=48",
+            "imitation={iterations: 1, steps_per_iteration: 8, epochs: 1}",
+        ],
+    )
+    run = train(config, log_root=tmp_path, progress_bar=False, verbose=False)
+    history = json.loads((run / "imitation.json").read_text())
+    assert history[0]["agent_steps"] == 8 * 6
+    assert (run / "imitation.zip").is_file()
+    info = json.loads((run / "run_info.json").read_text())
+    assert info["imitation_agent_steps"] == 48
+    assert info["agent_steps"] >= 96
