@@ -55,7 +55,8 @@ class TrainConfig:
     :param algo: ``mafcoa``, ``original`` or ``ippo``.
     :param scenario: scenario name (``formation-3``, ``obstacles-6``, ...).
     :param seed: seed of PPO, the networks and the env copies.
-    :param n_timesteps: training budget in agent-steps (vec-env rows x steps).
+    :param n_timesteps: PPO budget in agent-steps (vec-env rows x steps); 0 with ``imitation``:
+        the warm start only.
     :param n_envs: team copies stepped together (rows = n_envs x N).
     :param n_procs: worker processes for the env copies.
     :param env_kwargs: scenario overrides (e.g. ``n_obstacles: [1, 6]``).
@@ -101,8 +102,18 @@ class TrainConfig:
         from envs.scenarios import scenario_config
 
         scenario_config(self.scenario, **self.env_kwargs)  # validates name and overrides
+        if self.imitation is not None and self.n_timesteps == 0:
+            pass  # a warm start only: no PPO after it
+        elif (
+            isinstance(self.n_timesteps, bool)
+            or not isinstance(self.n_timesteps, int)
+            or (self.n_timesteps < 1)
+        ):
+            raise ConfigError(
+                f"n_timesteps={self.n_timesteps!r}: must be an integer >= 1 "
+                "(0 only with an imitation warm start)"
+            )
         for name in (
-            "n_timesteps",
             "n_envs",
             "n_procs",
             "eval_episodes",

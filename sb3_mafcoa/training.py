@@ -138,6 +138,9 @@ def train(
         warm_start(model, config, run_dir, verbose)
 
     saver = CheckpointSaver(run_dir, config.checkpoint_freq)
+    saver.init_callback(
+        model
+    )  # learn() does this too; needed when it runs no step (warm start only)
     callbacks: list = [IndicatorCallback(), saver]
     if config.eval_freq:
         callbacks.append(

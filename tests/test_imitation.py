@@ -98,3 +98,44 @@ def test_train_with_imitation_writes_its_record(tmp_path):
     info = json.loads((run / "run_info.json").read_text())
     assert info["imitation_agent_steps"] == 48
     assert info["agent_steps"] >= 96
+
+
+def test_zero_ppo_steps_only_with_a_warm_start(tmp_path):
+    with pytest.raises(ConfigError, match="n_timesteps=0"):
+        load_config("mafcoa", "formation-6", None, ["n_timesteps=0"])
+    config = load_config(
+        "original",
+        "formation-3",
+        None,
+        [
+            "n_timesteps=0",
+            "n_envs=2",
+            "eval_freq=0",
+            "final_eval_episodes=1",
+            "imitation={iterations: 1, steps_per_iteration: 4, epochs: 1}",
+        ],
+    )
+    run = train(config, log_root=tmp_path, progress_bar=False, verbose=False)
+    info = json.loads((run / "run_info.json").read_text())
+    assert info["agent_steps"] == 0 and info["imitation_agent_steps"] == 24
+    assert (run / "formation-3.zip").is_file()
+
+
+def test_main_job_runs_its_warm_start(tmp_path, capsys):
+    from sb3_mafcoa.cli import main
+
+    config = load_config("mafcoa", "formation-3")
+    assert config.imitation is not None  # the shipped main-job recipe (docs/experiments.md E16)
+    small = [
+        "n_timesteps=96",
+        "n_envs=2",
+        "eval_freq=0",
+        "final_eval_episodes=1",
+        "ppo.n_steps=16",
+        "ppo.batch_size=48",
+        "imitation={iterations: 1, steps_per_iteration: 4, epochs: 1}",
+    ]
+    args = ["main", "--log-root", str(tmp_path), "--no-progress"]
+    assert main([*args, *[x for s in small for x in ("--set", s)]]) == 0
+    out = capsys.readouterr().out
+    assert "[dagger] round 1/1 (expert)" in out and "GIF of" in out
