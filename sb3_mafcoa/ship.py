@@ -37,6 +37,7 @@ def run_command(config: dict[str, Any]) -> str:
         ("env_kwargs", config.get("env_kwargs")),
         ("policy_kwargs", config.get("policy_kwargs")),
         ("ppo", ppo),
+        ("imitation", config.get("imitation")),
     ):
         if value:
             flow = yaml.safe_dump(value, default_flow_style=True, width=10**6).strip()
@@ -74,6 +75,9 @@ def ship(
         "command": run_command(config),
         "agent_steps": int(policy.num_timesteps),
         "train_wall_s": info.get("train_wall_s"),
+        # the DAgger warm start, when the run had one (not in agent_steps, which counts PPO)
+        "imitation_agent_steps": info.get("imitation_agent_steps"),
+        "imitation_wall_s": info.get("imitation_wall_s"),
         "evaluation": asdict(full),
         "test": {
             "scenario": scenario,

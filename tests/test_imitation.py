@@ -139,3 +139,14 @@ def test_main_job_runs_its_warm_start(tmp_path, capsys):
     assert main([*args, *[x for s in small for x in ("--set", s)]]) == 0
     out = capsys.readouterr().out
     assert "[dagger] round 1/1 (expert)" in out and "GIF of" in out
+
+
+def test_shipped_command_reproduces_the_warm_start():
+    from sb3_mafcoa.ship import run_command
+
+    config = load_config(
+        "mafcoa", "obstacles-3", None, ["imitation={iterations: 2}", "n_timesteps=0"]
+    ).to_dict()
+    command = run_command(config)
+    assert "--set 'imitation={" in command and "iterations: 2" in command
+    assert "--set n_timesteps=0" in command
