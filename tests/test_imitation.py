@@ -22,6 +22,15 @@ from sb3_mafcoa.imitation import (
 )
 from sb3_mafcoa.training import train
 
+# a seconds-long run: 2 team copies, no periodic eval, one final episode, tiny PPO rollouts
+SMALL_RUN = [
+    "n_envs=2",
+    "eval_freq=0",
+    "final_eval_episodes=1",
+    "ppo.n_steps=16",
+    "ppo.batch_size=48",
+]
+
 
 def test_discounted_returns_cut_at_episode_ends():
     rewards = np.array([[1.0], [1.0], [1.0], [1.0]], dtype=np.float32)
@@ -83,11 +92,7 @@ def test_train_with_imitation_writes_its_record(tmp_path):
         None,
         [
             "n_timesteps=96",
-            "n_envs=2",
-            "eval_freq=0",
-            "final_eval_episodes=1",
-            "ppo.n_steps=16",
-            "ppo.batch_size=48",
+            *SMALL_RUN,
             "imitation={iterations: 1, steps_per_iteration: 8, epochs: 1}",
         ],
     )
@@ -109,9 +114,7 @@ def test_zero_ppo_steps_only_with_a_warm_start(tmp_path):
         None,
         [
             "n_timesteps=0",
-            "n_envs=2",
-            "eval_freq=0",
-            "final_eval_episodes=1",
+            *SMALL_RUN[:3],
             "imitation={iterations: 1, steps_per_iteration: 4, epochs: 1}",
         ],
     )
@@ -128,11 +131,7 @@ def test_main_job_runs_its_warm_start(tmp_path, capsys):
     assert config.imitation is not None  # the shipped main-job recipe (docs/experiments.md E16)
     small = [
         "n_timesteps=96",
-        "n_envs=2",
-        "eval_freq=0",
-        "final_eval_episodes=1",
-        "ppo.n_steps=16",
-        "ppo.batch_size=48",
+        *SMALL_RUN,
         "imitation={iterations: 1, steps_per_iteration: 4, epochs: 1}",
     ]
     args = ["main", "--log-root", str(tmp_path), "--no-progress"]
