@@ -1,11 +1,13 @@
 """Speed and memory figures of sb3_mafcoa, each beside a reference measured in the same run.
 
     python benchmarks/benchmark.py                 # everything
-    python benchmarks/benchmark.py --only env      # one section: env, learn, scale, memory, procs, latency
+    python benchmarks/benchmark.py --only env      # one section: env, gat, learn, scale, memory, procs, latency
 
 Sections:
   env      formation_v0 agent-steps/s with random actions (N=3, 6; 0 and 12 obstacles), one env,
            one process, beside mpe2 simple_formation_v1 (N=3, 6). Target: >= 2x mpe2 at N=6.
+  gat      forward + backward of the 3-layer observation GAT (frame mode: one graph per agent row,
+           one output row each) with sb3_mafcoa's layer beside a stack of plain PyG DenseGATConv.
   learn    PPO.learn() agent-steps/s of MAFC-OA vs SB3 MultiInputPolicy on the same vec env
            (N=3, 6). Target (issue 4): ratio >= 0.5.
   scale    env + policy inference agent-steps/s for N = 3 .. 48.
@@ -84,47 +86,120 @@ def section_env(seconds: float) -> None:
             print(f"| formation_v0 | {n} | {k} | {rate:,.0f} | {ratio} |", flush=True)
 
 
-def _learn_rate(policy, n: int, n_envs: int, steps: int, **kw) -> float:
+def _median_ms(fn, repeats: int) -> float:
+    for _ in range(3):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times) * 1e3)
+
+
+class _PlainGAT(torch.nn.Module):
+    """Reference: PyG DenseGATConv layers with the same read-out, every node computed."""
+
+    def __init__(self, ours) -> None:
+        from torch_geometric.nn import DenseGATConv
+
+        super().__init__()
+        self.layers = torch.nn.ModuleList(
+            DenseGATConv(layer.in_channels, layer.out_channels, heads=layer.heads)
+            for layer in ours.layers
+        )
+        for plain, layer in zip(self.layers, ours.layers):
+            plain.load_state_dict(layer.state_dict())
+        self.readout, self.fc = ours.readout, ours.fc
+
+    def forward(self, h0, adj):
+        hidden = [h0]
+        for layer in self.layers:
+            hidden.append(torch.nn.functional.elu(layer(hidden[-1], adj, add_loop=False)))
+        return self.fc(torch.cat([hidden[i] for i in self.readout], dim=-1))
+
+
+def section_gat(repeats: int = 30) -> None:
+    from sb3_mafcoa.gat import GraphAttentionNetwork
+
+    rows = 510
+    print(f"\n## gat: 3-layer GAT forward + backward, {rows} graphs (one per agent row), ms")
+    print("| N | PyG DenseGATConv, all nodes | ours, receiver only | speed-up |\n|---|---|---|---|")
+    for n in (3, 6):
+        torch.manual_seed(0)
+        ours = GraphAttentionNetwork(64, 4, 16, 3, 64)
+        plain = _PlainGAT(ours)
+        x = torch.randn(rows, n, 64)
+        adj = ((torch.rand(rows, n, n) > 0.5).float() + torch.eye(n)).clamp(max=1.0)
+        me = torch.randint(0, n, (rows,))
+        torch.testing.assert_close(
+            plain(x, adj)[torch.arange(rows), me], ours(x, adj, None, me), atol=1e-5, rtol=1e-5
+        )
+
+        def ref() -> None:
+            plain(x, adj)[torch.arange(rows), me].sum().backward()
+
+        def new() -> None:
+            ours(x, adj, None, me).sum().backward()
+
+        t_ref, t_new = _median_ms(ref, repeats), _median_ms(new, repeats)
+        print(f"| {n} | {t_ref:.1f} | {t_new:.1f} | {t_ref / t_new:.2f} |", flush=True)
+
+
+def _learn_model(policy, n: int, **kw):
     from stable_baselines3 import PPO
 
     from sb3_mafcoa import make_vec_env
 
-    env = make_vec_env(f"obstacles-{n}", n_envs=n_envs, seed=0, n_obstacles=6)
+    env = make_vec_env(f"obstacles-{n}", n_envs=8, seed=0, n_obstacles=6)
     model = PPO(policy, env, n_steps=128, batch_size=512, n_epochs=4, seed=0, device="cpu", **kw)
     model.learn(128 * env.num_envs)  # warm-up iteration
-    start = time.perf_counter()
+    return model
+
+
+def _one_iteration_rate(model) -> float:
+    """Agent-steps per CPU-second of this process (one torch thread: equal to wall time on an
+    idle machine, and unaffected by other processes time-slicing the cores)."""
+    steps = 128 * model.get_env().num_envs
+    start = time.process_time()
     model.learn(steps, reset_num_timesteps=False)
-    return (model.num_timesteps - 128 * env.num_envs) / (time.perf_counter() - start)
+    return steps / (time.process_time() - start)
 
 
 def section_learn(iterations: int) -> None:
     from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer
 
-    print("\n## learn: PPO.learn() agent-steps/s (n_steps 128, batch 512, 4 epochs, 8 team copies)")
+    print(
+        "\n## learn: PPO.learn() agent-steps per CPU-second (n_steps 128, batch 512, 4 epochs,"
+        f" 8 team copies; median of {iterations} rounds, one PPO iteration per policy per round,"
+        " interleaved)"
+    )
     print(
         "| N | MultiInputPolicy | MAFC-OA edge, team batched | ratio | MAFC-OA edge, per row "
         "| ratio | MAFC-OA frame (default) | ratio |\n|---|---|---|---|---|---|---|---|"
     )
+    variants = (
+        dict(relative_positions="edge"),
+        dict(relative_positions="edge", team_batching=False),
+        dict(relative_positions="frame"),
+    )
     for n in (3, 6):
-        steps = iterations * 128 * 8 * n
-        ref = _learn_rate("MultiInputPolicy", n, 8, steps)
-        rates = []
-        for kwargs in (
-            dict(relative_positions="edge"),
-            dict(relative_positions="edge", team_batching=False),
-            dict(relative_positions="frame"),
-        ):
-            rates.append(
-                _learn_rate(
-                    MAFCOAPolicy,
-                    n,
-                    8,
-                    steps,
-                    rollout_buffer_class=TeamRolloutBuffer,
-                    policy_kwargs=dict(features_extractor_kwargs=kwargs),
-                )
+        models = [_learn_model("MultiInputPolicy", n)] + [
+            _learn_model(
+                MAFCOAPolicy,
+                n,
+                rollout_buffer_class=TeamRolloutBuffer,
+                policy_kwargs=dict(features_extractor_kwargs=kwargs),
             )
-        cells = " | ".join(f"{r:,.0f} | {r / ref:.2f}" for r in rates)
+            for kwargs in variants
+        ]
+        # interleaving keeps load drift on a shared machine out of the ratios
+        rounds = np.array([[_one_iteration_rate(m) for m in models] for _ in range(iterations)])
+        ref = float(np.median(rounds[:, 0]))
+        cells = " | ".join(
+            f"{np.median(rounds[:, k]):,.0f} | {np.median(rounds[:, k] / rounds[:, 0]):.2f}"
+            for k in range(1, len(models))
+        )
         print(f"| {n} | {ref:,.0f} | {cells} |", flush=True)
 
 
@@ -229,20 +304,24 @@ def section_latency(repeats: int = 300) -> None:
         print(f"| {n} | MAFC-OA | {np.median(times) * 1e6:,.0f} |", flush=True)
 
 
-SECTIONS = ("env", "learn", "scale", "memory", "procs", "latency")
+SECTIONS = ("env", "gat", "learn", "scale", "memory", "procs", "latency")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", choices=SECTIONS, action="append")
     parser.add_argument("--seconds", type=float, default=3.0, help="time per env measurement")
-    parser.add_argument("--iterations", type=int, default=2, help="PPO iterations per learn run")
+    parser.add_argument(
+        "--iterations", type=int, default=3, help="learn rounds per policy (median)"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     chosen = args.only or SECTIONS
     print(f"# sb3_mafcoa benchmark (torch {torch.__version__}, 1 torch thread)")
     if "env" in chosen:
         section_env(args.seconds)
+    if "gat" in chosen:
+        section_gat()
     if "learn" in chosen:
         section_learn(args.iterations)
     if "scale" in chosen:

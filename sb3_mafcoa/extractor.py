@@ -160,7 +160,7 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
             if self.relative_positions == "frame":
                 me = own_rows(team, index)[:, None, 0:2]
                 team = torch.cat([team[..., 0:2] - me, team[..., 2:]], dim=-1)
-            h_s = own_rows(self._observation_nodes(team, adj), index)
+            h_s = self._observation_nodes(team, adj, receivers=index)
 
         h_o = self._encode_obstacles(observations["obstacles"], observations["obstacle_mask"])
         if not self.action_attention:
@@ -170,7 +170,7 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
         if groups:
             h_a = self._action_nodes(actions[::n], adj[::n], positions[::n]).reshape(batch, -1)
         else:
-            h_a = own_rows(self._action_nodes(actions, adj, positions), index)
+            h_a = self._action_nodes(actions, adj, positions, receivers=index)
         return torch.cat([h_s, h_o, h_a], dim=-1)
 
     def _edge_attr(self, positions: Tensor) -> Tensor | None:
@@ -178,19 +178,26 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
             return None
         return positions.unsqueeze(1) - positions.unsqueeze(2)  # [b, i, j] = p_j - p_i
 
-    def _observation_nodes(self, team: Tensor, adj: Tensor) -> Tensor:
-        """h_s of every node ``(B, N, embed_dim)`` of teams ``(B, N, F)``."""
+    def _observation_nodes(
+        self, team: Tensor, adj: Tensor, receivers: Tensor | None = None
+    ) -> Tensor:
+        """h_s of every node ``(B, N, embed_dim)`` of teams ``(B, N, F)``, or of node
+        ``receivers[b]`` of each team ``(B, embed_dim)``."""
         edge_attr = self._edge_attr(team[..., 0:2])
         nodes = team
         if not self.absolute_positions and self.relative_positions != "frame":
             nodes = torch.cat([torch.zeros_like(team[..., 0:2]), team[..., 2:]], dim=-1)
-        return self.observation_gat(self.mlp1(nodes), adj, edge_attr)
+        return self.observation_gat(self.mlp1(nodes), adj, edge_attr, receivers)
 
-    def _action_nodes(self, actions: Tensor, adj: Tensor, positions: Tensor) -> Tensor:
-        """h_a of every node ``(B, N, embed_dim)``: LSTM over each agent's H actions, then GAT."""
+    def _action_nodes(
+        self, actions: Tensor, adj: Tensor, positions: Tensor, receivers: Tensor | None = None
+    ) -> Tensor:
+        """h_a of every node ``(B, N, embed_dim)`` (or of ``receivers``, as above): LSTM over
+        each agent's H actions, then GAT."""
         b, n, h, a = actions.shape
         _, (last, _) = self.action_lstm(actions.reshape(b * n, h, a))
-        return self.action_gat(last[-1].reshape(b, n, -1), adj, self._edge_attr(positions))
+        edge_attr = self._edge_attr(positions)
+        return self.action_gat(last[-1].reshape(b, n, -1), adj, edge_attr, receivers)
 
     def _encode_obstacles(self, obstacles: Tensor, mask: Tensor) -> Tensor:
         if self.obstacle_encoder == "lstm":

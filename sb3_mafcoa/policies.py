@@ -62,7 +62,8 @@ class MAFCOAPolicy(MultiInputActorCriticPolicy):
 
     One set of weights serves every agent (parameter sharing): each vec-env row is one agent.
     Sizes go through ``policy_kwargs``: ``net_arch`` (default ``dict(pi=[64], vf=[64])``) and
-    ``features_extractor_kwargs`` (see :class:`MAFCOAExtractor`).
+    ``features_extractor_kwargs`` (see :class:`MAFCOAExtractor`). The optimiser defaults to SB3's
+    Adam (``eps=1e-5``) with ``fused=True``; pass ``optimizer_kwargs`` to change it.
 
     :param observation_space: the team Dict observation.
     :param action_space: ``Discrete(5)``.
@@ -89,6 +90,13 @@ class MAFCOAPolicy(MultiInputActorCriticPolicy):
             net_arch = dict(pi=[64], vf=[64])
         if isinstance(net_arch, list):
             net_arch = dict(pi=list(net_arch), vf=list(net_arch))
+        if (
+            kwargs.get("optimizer_kwargs") is None
+            and kwargs.get("optimizer_class", torch.optim.Adam) is torch.optim.Adam
+        ):
+            # SB3's Adam default (eps 1e-5) in torch's fused implementation: the same update
+            # in one kernel over all parameters, ~15% less PPO update time here (docs/benchmarks.md)
+            kwargs["optimizer_kwargs"] = dict(eps=1e-5, fused=True)
         if kwargs.get("share_features_extractor") is False:
             raise ValueError(
                 "MAFCOAPolicy shares its extractor between actor and critic "

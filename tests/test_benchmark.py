@@ -18,3 +18,16 @@ def test_benchmark_env_and_latency_sections_print_tables():
     assert "| formation_v0 | 6 | 12 |" in out
     assert "| mpe2 simple_formation_v1 | 6 |" in out
     assert "| 3 | MAFC-OA |" in out
+
+
+def test_benchmark_gat_section_checks_and_prints_both_layers():
+    # the section itself asserts that both layer stacks give the same receiver rows
+    out = subprocess.run(
+        [sys.executable, str(SCRIPT), "--only", "gat"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    ).stdout
+    assert "| 3 |" in out and "| 6 |" in out
+    assert "PyG DenseGATConv" in out

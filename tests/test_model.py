@@ -167,17 +167,42 @@ def test_no_action_attention_ablation_shapes():
     assert logits.shape == (3, 5) and values.shape == (3, 1)
 
 
-def test_edge_gat_without_edges_is_dense_gat_conv():
+def _random_graphs(batch: int, nodes: int) -> torch.Tensor:
+    adj = (torch.rand(batch, nodes, nodes) > 0.5).float()
+    return ((adj + adj.transpose(1, 2) + torch.eye(nodes)) > 0).float()
+
+
+@pytest.mark.parametrize("nodes", [3, 6])  # broadcast and matmul neighbour sums
+def test_edge_gat_without_edges_is_dense_gat_conv(nodes):
     torch.manual_seed(0)
     ours = EdgeDenseGATConv(8, 4, heads=3, edge_dim=2)
     ref = DenseGATConv(8, 4, heads=3)
     ref.load_state_dict({k: v for k, v in ours.state_dict().items() if "edge" not in k})
-    x = torch.randn(5, 6, 8)
-    adj = (torch.rand(5, 6, 6) > 0.5).float()
-    adj = ((adj + adj.transpose(1, 2) + torch.eye(6)) > 0).float()
+    x = torch.randn(5, nodes, 8)
+    adj = _random_graphs(5, nodes)
     torch.testing.assert_close(ours(x, adj), ref(x, adj, add_loop=False))
-    edge = torch.randn(5, 6, 6, 2)
+    edge = torch.randn(5, nodes, nodes, 2)
     assert not torch.allclose(ours(x, adj, edge), ref(x, adj, add_loop=False))
+    # gradients match too (the attention vectors are folded into the projection)
+    ours(x, adj).square().sum().backward()
+    ref(x, adj, add_loop=False).square().sum().backward()
+    torch.testing.assert_close(ours.att_src.grad, ref.att_src.grad, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(ours.lin.weight.grad, ref.lin.weight.grad, atol=1e-5, rtol=1e-4)
+
+
+@pytest.mark.parametrize("edge_dim", [0, 2])
+@pytest.mark.parametrize("nodes,layers", [(3, 3), (6, 3), (6, 1), (4, 0)])
+def test_receiver_only_pass_is_the_receivers_row(edge_dim, nodes, layers):
+    from sb3_mafcoa.gat import GraphAttentionNetwork
+
+    torch.manual_seed(1)
+    net = GraphAttentionNetwork(8, 2, 4, layers, 5, edge_dim)
+    x = torch.randn(7, nodes, 8)
+    adj = _random_graphs(7, nodes)
+    edge = torch.randn(7, nodes, nodes, 2) if edge_dim else None
+    me = torch.randint(0, nodes, (7,))
+    full = net(x, adj, edge)[torch.arange(7), me]
+    torch.testing.assert_close(net(x, adj, edge, me), full, atol=1e-6, rtol=1e-5)
 
 
 @pytest.mark.parametrize(
