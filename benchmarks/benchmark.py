@@ -136,10 +136,10 @@ def section_gat(repeats: int = 30) -> None:
             plain(x, adj)[torch.arange(rows), me], ours(x, adj, None, me), atol=1e-5, rtol=1e-5
         )
 
-        def ref() -> None:
+        def ref(plain=plain, x=x, adj=adj, me=me) -> None:
             plain(x, adj)[torch.arange(rows), me].sum().backward()
 
-        def new() -> None:
+        def new(ours=ours, x=x, adj=adj, me=me) -> None:
             ours(x, adj, None, me).sum().backward()
 
         t_ref, t_new = _median_ms(ref, repeats), _median_ms(new, repeats)
