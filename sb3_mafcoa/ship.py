@@ -74,7 +74,8 @@ def ship(
         "from": str(source),
         "command": run_command(config),
         "agent_steps": int(policy.num_timesteps),
-        "train_wall_s": info.get("train_wall_s"),
+        # PPO wall time of the run; none of it went into a warm-start model (imitation.zip)
+        "train_wall_s": info.get("train_wall_s") if policy.num_timesteps else 0.0,
         # the DAgger warm start, when the run had one (not in agent_steps, which counts PPO)
         "imitation_agent_steps": info.get("imitation_agent_steps"),
         "imitation_wall_s": info.get("imitation_wall_s"),

@@ -105,6 +105,27 @@ def test_train_with_imitation_writes_its_record(tmp_path):
     assert info["agent_steps"] >= 96
 
 
+def test_shipping_the_warm_start_model_of_a_longer_run(tmp_path, monkeypatch):
+    import sb3_mafcoa.ship as ship_module
+
+    config = load_config(
+        "mafcoa",
+        "formation-3",
+        None,
+        ["n_timesteps=96", *SMALL_RUN, "imitation={iterations: 1, steps_per_iteration: 8}"],
+    )
+    run = train(config, log_root=tmp_path / "logs", progress_bar=False, verbose=False)
+    monkeypatch.setattr(ship_module, "CHECKPOINT_DIR", tmp_path / "checkpoints")
+    entry = ship_module.ship(run, "imitation.zip", "mafcoa_formation-3", episodes=2)
+    # the warm-start model has no PPO steps and none of the run's PPO wall time
+    assert entry["agent_steps"] == 0 and entry["train_wall_s"] == 0.0
+    assert entry["imitation_agent_steps"] == 48 and entry["imitation_wall_s"] > 0
+    assert "imitation={" in entry["command"] and entry["evaluation"]["episodes"] == 2
+    manifest = json.loads((tmp_path / "checkpoints" / "MANIFEST.json").read_text())
+    assert manifest == {"mafcoa_formation-3": entry}
+    assert (tmp_path / "checkpoints" / "mafcoa_formation-3.zip").is_file()
+
+
 def test_zero_ppo_steps_only_with_a_warm_start(tmp_path):
     with pytest.raises(ConfigError, match="n_timesteps=0"):
         load_config("mafcoa", "formation-6", None, ["n_timesteps=0"])
