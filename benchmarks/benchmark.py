@@ -295,13 +295,9 @@ def section_latency(repeats: int = 300) -> None:
             env.observation_space("agent_0"), env.action_space("agent_0"), lambda _: 3e-4
         )
         policy.set_training_mode(False)
-        times = []
         with torch.no_grad():
-            for _ in range(repeats):
-                start = time.perf_counter()
-                policy.predict(one, deterministic=True)
-                times.append(time.perf_counter() - start)
-        print(f"| {n} | MAFC-OA | {np.median(times) * 1e6:,.0f} |", flush=True)
+            ms = _median_ms(lambda p=policy, o=one: p.predict(o, deterministic=True), repeats)
+        print(f"| {n} | MAFC-OA | {ms * 1e3:,.0f} |", flush=True)
 
 
 SECTIONS = ("env", "gat", "learn", "scale", "memory", "procs", "latency")

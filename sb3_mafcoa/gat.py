@@ -30,12 +30,10 @@ from torch_geometric.nn import DenseGATConv
 from torch_geometric.nn.dense.linear import Linear
 from torch_geometric.nn.inits import glorot
 
+from sb3_mafcoa.obs_utils import own_rows
+
 BROADCAST_MAX_NODES = 4
 """Up to this many nodes per graph the neighbour sum broadcasts; above it, a batched matmul."""
-
-
-def _own(t: Tensor, receivers: Tensor) -> Tensor:
-    return t[torch.arange(t.shape[0], device=t.device), receivers]
 
 
 class EdgeDenseGATConv(DenseGATConv):
@@ -101,10 +99,10 @@ class EdgeDenseGATConv(DenseGATConv):
         h, score_src, score_dst = self._project(x)
         use_edges = edge_attr is not None and self.edge_dim > 0
         if receivers is not None:  # one receiver per graph: a query axis of length 1
-            score_dst = _own(score_dst, receivers).unsqueeze(1)
-            adj = _own(adj, receivers).unsqueeze(1)
+            score_dst = own_rows(score_dst, receivers).unsqueeze(1)
+            adj = own_rows(adj, receivers).unsqueeze(1)
             if use_edges:
-                edge_attr = _own(edge_attr, receivers).unsqueeze(1)
+                edge_attr = own_rows(edge_attr, receivers).unsqueeze(1)
         alpha = score_src.unsqueeze(1) + score_dst.unsqueeze(2)  # [B, Ni, Nj, H]
         if use_edges:
             u = self.lin_edge(edge_attr).view(B, -1, N, H, C)
@@ -165,5 +163,5 @@ class GraphAttentionNetwork(nn.Module):
             only = receivers if i == last else None
             hidden.append(F.elu(layer(hidden[-1], adj, edge_attr, only)))
         if receivers is not None:
-            hidden = [h if h.dim() == 2 else _own(h, receivers) for h in hidden]
+            hidden = [h if h.dim() == 2 else own_rows(h, receivers) for h in hidden]
         return self.fc(torch.cat([hidden[i] for i in self.readout], dim=-1))
