@@ -15,6 +15,7 @@ from typing import Any
 
 import yaml
 
+from envs.experts import EXPERTS
 from sb3_mafcoa.algos import ALGOS
 from sb3_mafcoa.config import ConfigError, load_config
 from sb3_mafcoa.model_io import CheckpointError
@@ -22,15 +23,17 @@ from sb3_mafcoa.model_io import CheckpointError
 DEFAULT_SCENARIO = "formation-3"
 
 
-def _policy_for(model_path: str | None, scenario: str, env_kwargs: dict[str, Any]):
-    """The policy to run: a checked checkpoint, or the classical controller when no model."""
-    from envs.controller import PotentialFieldController
+def _policy_for(
+    model_path: str | None, scenario: str, env_kwargs: dict[str, Any], expert: str = "classical"
+):
+    """The policy to run: a checked checkpoint, or the expert ``expert`` when no model."""
+    from envs.experts import make_expert
     from envs.scenarios import make_env
     from sb3_mafcoa.model_io import load_model
 
     env = make_env(scenario, **env_kwargs)
     if model_path is None:
-        return PotentialFieldController(env.config), "classical"
+        return make_expert(expert, env.config), expert
     return load_model(model_path, env.observation_space(env.possible_agents[0])), model_path
 
 
@@ -84,13 +87,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     print(MARKDOWN_HEADER)
     for count in counts:
         cell_kwargs = dict(kwargs) if count is None else {**kwargs, "n_obstacles": count}
-        policy, _ = _policy_for(args.model, scenario, cell_kwargs)
+        policy, _ = _policy_for(args.model, scenario, cell_kwargs, args.expert)
         summary, _ = evaluate(policy, scenario, args.episodes, args.seed, **cell_kwargs)
         summaries.append(summary)
         print(summary.row(), flush=True)
     if args.out:
         json_path, md_path = write_summaries(
-            summaries, args.out, title=f"Evaluation of {args.model or 'classical'}"
+            summaries, args.out, title=f"Evaluation of {args.model or args.expert}"
         )
         print(f"wrote {json_path} and {md_path}")
     return 0
@@ -103,7 +106,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
     scenario = _scenario_of(args)
     kwargs = _env_kwargs(args.env)
-    policy, _ = _policy_for(args.model, scenario, kwargs)
+    policy, _ = _policy_for(args.model, scenario, kwargs, args.expert)
     env = make_env(scenario, render_mode="rgb_array", **kwargs)
     frames: list = []
     result = run_episode(env, policy, args.seed, frames=frames)
@@ -131,7 +134,7 @@ def cmd_table(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         seed=args.seed,
         out=args.out,
-        include_classical=not args.no_classical,
+        experts=[e for e in args.experts if not (args.no_classical and e == "classical")],
     )
     print(md)
     print(f"wrote {args.out}.md and {json_path}")
@@ -239,7 +242,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train)
 
     def add_policy_args(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--model", help="checkpoint zip (omit for the classical controller)")
+        p.add_argument("--model", help="checkpoint zip (omit to run --expert)")
+        p.add_argument(
+            "--expert",
+            default="classical",
+            choices=sorted(EXPERTS),
+            help="hand-written policy run when no --model is given (default: classical)",
+        )
         p.add_argument("--scenario", help="scenario (default: from the run's config.yml)")
         p.add_argument("--env", action="append", metavar="KEY=VALUE", help="env override")
         p.add_argument("--seed", type=int, default=1000, help="first episode seed")
@@ -268,6 +277,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--out", default="table1")
+    p.add_argument(
+        "--experts",
+        nargs="*",
+        default=["classical"],
+        choices=sorted(EXPERTS),
+        help="expert rows to add (default: classical; give none for checkpoints only)",
+    )
     p.add_argument("--no-classical", action="store_true", help="leave out the classical controller")
     p.set_defaults(func=cmd_table)
 

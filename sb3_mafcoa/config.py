@@ -73,7 +73,7 @@ class TrainConfig:
     :param init_from: a checkpoint whose policy weights start this run (a curriculum step, e.g.
         formation-3 -> obstacles-3). MAFC-OA's weights do not depend on N, so a checkpoint for
         another team size also works when the policy sizes match.
-    :param imitation: DAgger warm start from the classical controller before PPO (keys of
+    :param imitation: DAgger warm start from an expert before PPO (keys of
         :data:`sb3_mafcoa.imitation.IMITATION_DEFAULTS`; ``{}`` for the defaults, None: off).
     """
 

@@ -1,8 +1,9 @@
-"""DAgger warm start: teach a PPO policy to imitate the classical controller before PPO.
+"""DAgger warm start: teach a PPO policy to imitate a hand-written expert before PPO.
 
 The policy (any SB3 actor-critic on the team vec env; MAFC-OA's extractor is unchanged) is trained
-by cross-entropy on the :class:`~envs.controller.PotentialFieldController`'s action for every
-visited observation (Ross et al. 2011, DAgger): the first iteration follows the expert, later ones
+by cross-entropy on the expert's action for every visited observation. The expert is
+``imitation.expert``: the classical controller (:class:`~envs.controller.PotentialFieldController`,
+the default) or the lattice planner (:class:`~envs.planner.LatticePlanner`) (Ross et al. 2011, DAgger): the first iteration follows the expert, later ones
 follow the learner and keep labelling with the expert, and every iteration trains on all data so
 far. The value head is fitted at the same time on the discounted return of the visited rewards
 (as the vec env hands them out, i.e. normalised by ``VecNormalize``), so PPO starts with a critic
@@ -38,16 +39,24 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "learning_rate": 1e-3,
     "value_coef": 0.5,
 }
+#: the expert imitated, a name of :data:`envs.experts.EXPERTS` (not an argument of
+#: :func:`dagger_warm_start`, which takes the expert object)
+DEFAULT_EXPERT = "classical"
 
 
 def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
     """Defaults merged with ``settings``; unknown keys and bad values raise :class:`ConfigError`."""
+    from envs.experts import EXPERTS
+
+    accepted = [*IMITATION_DEFAULTS, "expert"]
     for key in settings:
-        if key not in IMITATION_DEFAULTS:
-            raise ConfigError(
-                f"unknown imitation key {key!r}; accepted: {', '.join(IMITATION_DEFAULTS)}"
-            )
-    merged = {**IMITATION_DEFAULTS, **settings}
+        if key not in accepted:
+            raise ConfigError(f"unknown imitation key {key!r}; accepted: {', '.join(accepted)}")
+    merged = {**IMITATION_DEFAULTS, "expert": DEFAULT_EXPERT, **settings}
+    if merged["expert"] not in EXPERTS:
+        raise ConfigError(
+            f"imitation.expert={merged['expert']!r}: unknown expert; known: {', '.join(EXPERTS)}"
+        )
     for key in ("iterations", "steps_per_iteration", "epochs", "batch_size"):
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:

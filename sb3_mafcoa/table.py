@@ -1,8 +1,9 @@
-"""The paper's Table 1 grid: success per (agents, obstacles) for checkpoints and the controller."""
+"""The paper's Table 1 grid: success per (agents, obstacles) for checkpoints and the experts."""
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -18,15 +19,24 @@ def run_table(
     episodes: int = 100,
     seed: int = 1000,
     out: str | Path = "table1",
-    include_classical: bool = True,
+    experts: Sequence[str] = (CLASSICAL,),
 ) -> tuple[str, Path]:
     """Evaluate every (algorithm, N) with a checkpoint for N on ``obstacles-N`` with each
-    obstacle count; the classical controller on every N. Writes ``out.md`` and ``out.json``.
+    obstacle count; each expert on every N. Writes ``out.md`` and ``out.json``.
 
     :param models: ``{name: [checkpoint, ...]}``; each checkpoint's team size is read from it.
         A team size with no checkpoint gets a "no checkpoint" row.
+    :param experts: names of :data:`envs.experts.EXPERTS` to add as rows (no checkpoint needed).
     :return: the Markdown table and the JSON path.
     """
+    from envs.experts import EXPERTS, make_expert
+    from envs.scenarios import scenario_config
+
+    for name in experts:
+        if name not in EXPERTS:
+            raise ValueError(f"unknown expert {name!r}; known: {', '.join(EXPERTS)}")
+        if name in models:
+            raise ValueError(f"{name!r} names both a checkpoint and an expert")
     by_size: dict[str, dict[int, str]] = {}
     for name, paths in models.items():
         for path in paths:
@@ -35,23 +45,20 @@ def run_table(
             by_size.setdefault(name, {})[n] = path
         by_size.setdefault(name, {})
     rows, records = [], []
-    names = list(by_size) + ([CLASSICAL] if include_classical else [])
+    names = list(by_size) + list(experts)
     for name in names:
         for n in agents:
             cells = []
-            if name != CLASSICAL and n not in by_size[name]:
+            if name not in experts and n not in by_size[name]:
                 rows.append(
                     f"| {name} ({n}) | " + " | ".join("no checkpoint" for _ in obstacles) + " |"
                 )
                 continue
             for k in obstacles:
                 scenario = f"obstacles-{n}"
-                if name == CLASSICAL:
-                    from envs.controller import PotentialFieldController
-                    from envs.scenarios import scenario_config
-
-                    policy = PotentialFieldController(scenario_config(scenario, n_obstacles=k))
-                    source = CLASSICAL
+                if name in experts:
+                    policy = make_expert(name, scenario_config(scenario, n_obstacles=k))
+                    source = name
                 else:
                     source = by_size[name][n]
                     policy = load_model(source)

@@ -218,17 +218,19 @@ def train(
 
 
 def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) -> None:
-    """DAgger from the classical controller (``config.imitation``); writes ``imitation.json``
-    and the warm-started policy as ``imitation.zip``."""
-    from envs.controller import PotentialFieldController
+    """DAgger from ``config.imitation["expert"]`` (the classical controller unless set); writes
+    ``imitation.json`` and the warm-started policy as ``imitation.zip``."""
+    from envs.experts import make_expert
     from envs.scenarios import scenario_config
-    from sb3_mafcoa.imitation import dagger_warm_start
+    from sb3_mafcoa.imitation import DEFAULT_EXPERT, dagger_warm_start
 
-    expert = PotentialFieldController(scenario_config(config.scenario, **config.env_kwargs))
+    settings = dict(config.imitation)
+    name = settings.pop("expert", DEFAULT_EXPERT)
+    expert = make_expert(name, scenario_config(config.scenario, **config.env_kwargs))
+    if verbose:
+        print(f"[dagger] expert: {name} ({type(expert).__name__})", flush=True)
     imitation_log = configure(str(run_dir / "imitation"), ["csv"])
-    history = dagger_warm_start(
-        model, expert, **config.imitation, verbose=verbose, logger=imitation_log
-    )
+    history = dagger_warm_start(model, expert, **settings, verbose=verbose, logger=imitation_log)
     (run_dir / "imitation.json").write_text(json.dumps(history, indent=2))
     atomic_save(model, run_dir / "imitation.zip")
 

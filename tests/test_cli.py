@@ -123,6 +123,9 @@ def test_cli_end_to_end(tmp_path, capsys):
     assert "mafcoa (3)" in md and "classical (3)" in md
     assert main([*table_args, "--no-classical"]) == 0
     assert "classical" not in table.with_suffix(".md").read_text()
+    assert main([*table_args, "--experts", "planner"]) == 0
+    md = table.with_suffix(".md").read_text()
+    assert "planner (3)" in md and "classical" not in md
     assert main(["plot", str(run), "--out", str(tmp_path / "curves.png")]) == 0
     assert (tmp_path / "curves.png").stat().st_size > 0
 
@@ -131,6 +134,14 @@ def test_classical_controller_evaluates(capsys):
     assert main(["evaluate", "--scenario", "formation-3", "--episodes", "3"]) == 0
     out = capsys.readouterr().out
     assert "| formation-3 | 3 | 0 | 3 | 1.00 |" in out
+
+
+def test_planner_expert_evaluates(capsys):
+    assert (
+        main(["evaluate", "--expert", "planner", "--scenario", "obstacles-3", "--episodes", "2"])
+        == 0
+    )
+    assert "| obstacles-3 | 3 | [1, 12] | 2 | 1.00 |" in capsys.readouterr().out
 
 
 def test_resume_after_interrupt(tmp_path):

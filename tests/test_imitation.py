@@ -1,4 +1,4 @@
-"""DAgger warm start from the classical controller (sb3_mafcoa.imitation)."""
+"""DAgger warm start from an expert (sb3_mafcoa.imitation)."""
 
 from __future__ import annotations
 
@@ -45,6 +45,10 @@ def test_settings_are_validated():
         imitation_settings({"epoch": 2})
     with pytest.raises(ConfigError, match="imitation.iterations=0"):
         imitation_settings({"iterations": 0})
+    assert imitation_settings({})["expert"] == "classical"
+    assert imitation_settings({"expert": "planner"})["expert"] == "planner"
+    with pytest.raises(ConfigError, match="imitation.expert='planer': unknown expert"):
+        imitation_settings({"expert": "planer"})
     with pytest.raises(ConfigError, match="imitation=3"):
         load_config("mafcoa", "formation-3", None, ["imitation=3"])
 
@@ -103,6 +107,23 @@ def test_train_with_imitation_writes_its_record(tmp_path):
     info = json.loads((run / "run_info.json").read_text())
     assert info["imitation_agent_steps"] == 48
     assert info["agent_steps"] >= 96
+
+
+def test_train_imitates_the_chosen_expert(tmp_path, capsys):
+    config = load_config(
+        "mafcoa",
+        "obstacles-3",
+        None,
+        [
+            "n_timesteps=0",
+            *SMALL_RUN,
+            "imitation={expert: planner, iterations: 1, steps_per_iteration: 4, epochs: 1}",
+        ],
+    )
+    run = train(config, log_root=tmp_path, progress_bar=False, verbose=True)
+    assert "[dagger] expert: planner (LatticePlanner)" in capsys.readouterr().out
+    saved = load_config("mafcoa", "obstacles-3", run / "config.yml", [])
+    assert saved.imitation["expert"] == "planner"
 
 
 def test_shipping_the_warm_start_model_of_a_longer_run(tmp_path, monkeypatch):

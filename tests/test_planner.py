@@ -1,0 +1,77 @@
+"""The lattice planner (envs.planner) and the expert registry (envs.experts)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from envs.controller import PotentialFieldController
+from envs.experts import EXPERTS, make_expert
+from envs.planner import LatticePlanner
+from envs.scenarios import make_env, scenario_config
+from sb3_mafcoa.evaluation import evaluate, stack_observations
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match="dynamics='kinematic'"):
+        LatticePlanner(scenario_config("obstacles-3", dynamics="mpe"))
+    with pytest.raises(ValueError, match="ego_nodes=None"):
+        LatticePlanner(scenario_config("obstacles-6", ego_nodes=4))
+    with pytest.raises(ValueError, match="horizon=0"):
+        LatticePlanner(scenario_config("obstacles-3"), horizon=0)
+    with pytest.raises(ValueError, match="obstacle_margin=0"):
+        LatticePlanner(scenario_config("obstacles-3"), obstacle_margin=0)
+    with pytest.raises(ValueError, match="unknown expert 'planer' \\(did you mean 'planner'\\?\\)"):
+        make_expert("planer", scenario_config("obstacles-3"))
+    assert set(EXPERTS) == {"classical", "planner"}
+    assert isinstance(make_expert("planner", scenario_config("obstacles-3")), LatticePlanner)
+
+
+def test_plan_goes_round_a_static_obstacle():
+    planner = LatticePlanner(scenario_config("obstacles-3"), horizon=12)  # room for the detour
+    h = planner.horizon
+    start = np.array([-0.4, 0.0])
+    goals = np.tile([0.3, 0.0], (h, 1))
+    obstacle = np.tile([[-0.1, 0.0]], (h, 1, 1))  # right on the straight line
+    action, path = planner._plan(start, goals, obstacle, np.array([0.08]), [], np.zeros((0, 2)))
+    clearance = np.linalg.norm(path - obstacle[:, 0], axis=-1) - 0.08 - 0.05
+    assert (clearance >= 0).all(), clearance
+    np.testing.assert_allclose(path[-1], goals[-1], atol=1e-9)  # and still gets there
+    steps = np.abs(np.diff(np.vstack([start, path]), axis=0)).sum(axis=1)
+    np.testing.assert_allclose(steps[steps > 0], 0.1)  # lattice moves only
+    assert 0 <= action < 5
+
+
+def test_plan_yields_to_a_teammate_path():
+    planner = LatticePlanner(scenario_config("obstacles-3"), horizon=6)
+    h = planner.horizon
+    start = np.array([0.0, 0.0])
+    goals = np.tile([0.3, 0.0], (h, 1))
+    teammate = np.array([[0.4 - 0.1 * (k + 1), 0.0] for k in range(h)])  # comes head-on
+    _, path = planner._plan(
+        start, goals, np.zeros((h, 0, 2)), np.zeros(0), [teammate], np.zeros((0, 2))
+    )
+    assert (np.linalg.norm(path - teammate, axis=-1) >= 0.1 - 1e-9).all()
+
+
+def test_each_row_is_planned_from_its_own_observation():
+    env = make_env("obstacles-3", n_obstacles=6)
+    planner = LatticePlanner(env.config)
+    obs, _ = env.reset(seed=3)
+    batch = stack_observations(obs, env.agents)
+    actions, _ = planner.predict(batch)
+    singles = [int(planner.predict(obs[a])[0]) for a in env.agents]
+    assert actions.tolist() == singles
+    assert planner.act(obs) == dict(zip(env.agents, singles))
+    again, _ = planner.predict(batch)
+    assert again.tolist() == actions.tolist()
+
+
+def test_planner_beats_the_classical_controller_at_12_obstacles():
+    """A seeded regression of the planner's point (docs/results.md): at 12 obstacles the greedy
+    controller loses episodes that the planner wins (3 agents, 8 episodes)."""
+    config = scenario_config("obstacles-3", n_obstacles=12)
+    planned, _ = evaluate(LatticePlanner(config), "obstacles-3", 8, 5000, n_obstacles=12)
+    greedy, _ = evaluate(PotentialFieldController(config), "obstacles-3", 8, 5000, n_obstacles=12)
+    assert planned.success_rate >= 7 / 8
+    assert planned.success_rate > greedy.success_rate
