@@ -95,21 +95,30 @@ class LatticePlanner:
 
         Each row is planned from that row alone, so rows need not come in whole teams.
         """
+        costs = self.action_costs(observation)
+        actions = costs.argmin(axis=-1)
+        return (int(actions) if costs.ndim == 1 else actions), None
+
+    def action_costs(self, observation: dict[str, Any]) -> np.ndarray:
+        """Cost-to-go of each of the 5 actions ``(B, 5)`` (``(5,)`` for one observation): the
+        planned cost over the horizon when the agent takes that action first (``inf`` into a
+        wall). ``predict`` takes the argmin; the DAgger warm start can learn from all five
+        (``imitation.soft_labels``)."""
         obs = {k: np.asarray(v) for k, v in observation.items()}
         single = obs["team_obs"].ndim == 2
         if single:
             obs = {k: v[None] for k, v in obs.items()}
         index = obs["agent_index"].reshape(len(obs["team_obs"]), -1)
         index = index.argmax(-1) if index.shape[1] > 1 else index[:, 0]
-        actions = np.array([self._act_one(obs, b, int(i)) for b, i in enumerate(index)])
-        return (actions[0] if single else actions), None
+        costs = np.stack([self._costs_one(obs, b, int(i)) for b, i in enumerate(index)])
+        return costs[0] if single else costs
 
     def act(self, observations: dict[str, dict[str, Any]]) -> dict[str, int]:
         """PettingZoo form: ``{agent: observation}`` -> ``{agent: action}``."""
         return {a: int(self.predict(o)[0]) for a, o in observations.items()}
 
     # ------------------------------------------------------------------ one agent
-    def _act_one(self, obs: dict[str, np.ndarray], b: int, i: int) -> int:
+    def _costs_one(self, obs: dict[str, np.ndarray], b: int, i: int) -> np.ndarray:
         cfg = self.config
         team = obs["team_obs"][b].astype(np.float64)
         pos, vel = team[:, 0:2], team[:, 2:4]
@@ -119,12 +128,11 @@ class LatticePlanner:
         steps = np.arange(self.horizon)[:, None]  # goal at step k+1 of the plan
         obstacle_paths, radii = self._obstacle_paths(obs, b, pos[i], vel[i])
         plans: list[np.ndarray] = []
-        action = 0
         for j in range(i + 1):  # teammates before i in the priority order, then i itself
             goals = vertices[j] + centre_step * steps
-            action, path = self._plan(pos[j], goals, obstacle_paths, radii, plans, pos[j + 1 :])
+            costs, path = self._plan(pos[j], goals, obstacle_paths, radii, plans, pos[j + 1 :])
             plans.append(path)
-        return action
+        return costs
 
     def _obstacle_paths(
         self, obs: dict[str, np.ndarray], b: int, p: np.ndarray, v: np.ndarray
@@ -152,8 +160,9 @@ class LatticePlanner:
         radii: np.ndarray,
         teammate_plans: list[np.ndarray],
         later_teammates: np.ndarray,
-    ) -> tuple[int, np.ndarray]:
-        """Best first action from ``start`` and the planned path ``(H, 2)``.
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Cost-to-go of each first action from ``start`` ``(5,)`` and the path ``(H, 2)``
+        planned after the best one.
 
         :param goals: the vertex at plan steps 1..H ``(H, 2)``.
         :param teammate_plans: paths ``(H, 2)`` of the teammates planned before this one.
@@ -190,14 +199,14 @@ class LatticePlanner:
             value = cost[k] + successors.min(axis=0)
         centre = np.array([h, h])
         first = self._successors(value)[:, h, h]
-        action = int(np.argmin(first))
+        action = int(np.argmin(first))  # the first of equal costs, as predict's argmin
         path = np.empty((h, 2))
         cell = centre + _MOVES[action]
         path[0] = cells[cell[0], cell[1]]
         for k in range(1, h):
             cell = cell + _MOVES[best[k - 1][cell[0], cell[1]]]
             path[k] = cells[cell[0], cell[1]]
-        return action, path
+        return first, path
 
     def _penalty(self, clear: np.ndarray, margin: float) -> np.ndarray:
         soft = np.maximum(margin - clear, 0.0) / margin

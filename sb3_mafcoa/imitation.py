@@ -38,6 +38,7 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "batch_size": 512,
     "learning_rate": 1e-3,
     "value_coef": 0.5,
+    "soft_labels": 0.0,
 }
 #: the expert imitated, a name of :data:`envs.experts.EXPERTS` (not an argument of
 #: :func:`dagger_warm_start`, which takes the expert object)
@@ -61,10 +62,16 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ConfigError(f"imitation.{key}={value!r}: must be an integer >= 1")
-    for key in ("learning_rate", "value_coef"):
+    for key in ("learning_rate", "value_coef", "soft_labels"):
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
             raise ConfigError(f"imitation.{key}={value!r}: must be a number >= 0")
+    if merged["soft_labels"] > 0 and not hasattr(EXPERTS[merged["expert"]], "action_costs"):
+        with_costs = [name for name, cls in EXPERTS.items() if hasattr(cls, "action_costs")]
+        raise ConfigError(
+            f"imitation.soft_labels={merged['soft_labels']!r} needs an expert with action costs "
+            f"({', '.join(with_costs)}); imitation.expert is {merged['expert']!r}"
+        )
     return merged
 
 
@@ -79,10 +86,17 @@ def discounted_returns(rewards: np.ndarray, dones: np.ndarray, gamma: float) -> 
     return out
 
 
+def soft_targets(costs: np.ndarray, temperature: float) -> np.ndarray:
+    """``softmax(-costs / temperature)`` over the last axis, ``inf`` costs getting 0."""
+    shifted = costs - costs.min(axis=-1, keepdims=True)
+    weights = np.exp(-shifted / temperature)
+    return (weights / weights.sum(axis=-1, keepdims=True)).astype(np.float32)
+
+
 def _imitation_terms(
-    policy: ActorCriticPolicy, obs: dict[str, torch.Tensor], labels: torch.Tensor
+    policy: ActorCriticPolicy, obs: dict[str, torch.Tensor]
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Log-probability of the expert's actions, values and the policy's modes.
+    """Log-probabilities of every action ``(B, A)``, values and the policy's modes.
 
     SB3's ``evaluate_actions`` with one change: the value head reads *detached* features, so the
     value regression trains the critic head only. Its targets can be large while the critic is
@@ -97,19 +111,33 @@ def _imitation_terms(
     values = policy.value_net(policy.mlp_extractor.forward_critic(vf_features.detach()))
     with torch.no_grad():
         predicted = distribution.mode()
-    return distribution.log_prob(labels), values.flatten(), predicted
+    # torch's Categorical keeps normalised logits, i.e. the log-probabilities
+    return distribution.distribution.logits, values.flatten(), predicted
 
 
 def _rollout(
-    model: PPO, expert: Any, env: VecEnv, obs: dict, steps: int, follow_expert: bool
+    model: PPO,
+    expert: Any,
+    env: VecEnv,
+    obs: dict,
+    steps: int,
+    follow_expert: bool,
+    soft_labels: float = 0.0,
 ) -> tuple[dict, dict[str, np.ndarray], list[dict]]:
     """``steps`` vec-env steps; returns the next observation, the data (leading dims
-    ``(steps, rows)``) and the finished episodes' info dicts."""
+    ``(steps, rows)``) and the finished episodes' info dicts. With ``soft_labels`` > 0 the
+    data also holds ``targets``, the softmax of the expert's negated action costs."""
     keys = list(obs)
-    stored: dict[str, list] = {k: [] for k in [*keys, "labels", "rewards", "dones"]}
+    extra = ["targets"] if soft_labels > 0 else []
+    stored: dict[str, list] = {k: [] for k in [*keys, "labels", *extra, "rewards", "dones"]}
     episodes = []
     for _ in range(steps):
-        labels, _ = expert.predict(obs)
+        if soft_labels > 0:
+            costs = expert.action_costs(obs)
+            labels = costs.argmin(axis=-1)
+            stored["targets"].append(soft_targets(costs, soft_labels))
+        else:
+            labels, _ = expert.predict(obs)
         if follow_expert:
             actions = labels
         else:
@@ -133,6 +161,7 @@ def dagger_warm_start(
     batch_size: int = 512,
     learning_rate: float = 1e-3,
     value_coef: float = 0.5,
+    soft_labels: float = 0.0,
     verbose: bool = True,
     logger: Any = None,
 ) -> list[dict[str, float]]:
@@ -146,6 +175,10 @@ def dagger_warm_start(
     :param batch_size: rows per minibatch, rounded down to whole teams.
     :param learning_rate: Adam's step size (a fresh optimiser; PPO's is left as it was).
     :param value_coef: weight of the value regression beside the cross-entropy.
+    :param soft_labels: 0: cross-entropy on the expert's action. A temperature > 0: cross-entropy
+        on ``softmax(-cost / soft_labels)`` of the expert's ``action_costs`` (an expert that has
+        them, e.g. the planner), so the policy also learns which actions are nearly as good and
+        which collide.
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
     :return: one record per round: agent-steps so far, accuracy, losses, learner success.
@@ -165,7 +198,9 @@ def dagger_warm_start(
     agent_steps = 0
     start = time.perf_counter()
     for it in range(iterations):
-        obs, data, episodes = _rollout(model, expert, env, obs, steps_per_iteration, it == 0)
+        obs, data, episodes = _rollout(
+            model, expert, env, obs, steps_per_iteration, it == 0, soft_labels
+        )
         agent_steps += steps_per_iteration * rows
         data["returns"] = discounted_returns(data.pop("rewards"), data.pop("dones"), gamma)
         for k, v in data.items():
@@ -184,12 +219,18 @@ def dagger_warm_start(
                 batch = {
                     k: torch.as_tensor(flat[k][idx], device=policy.device)
                     for k in flat
-                    if k not in ("labels", "returns")
+                    if k not in ("labels", "targets", "returns")
                 }
                 labels = torch.as_tensor(flat["labels"][idx], device=policy.device).long()
                 returns = torch.as_tensor(flat["returns"][idx], device=policy.device)
-                log_prob, values, predicted = _imitation_terms(policy, batch, labels)
-                loss = -log_prob.mean() + value_coef * torch.nn.functional.mse_loss(values, returns)
+                log_probs, values, predicted = _imitation_terms(policy, batch)
+                if soft_labels > 0:
+                    targets = torch.as_tensor(flat["targets"][idx], device=policy.device)
+                    imitation_loss = -(targets * log_probs).sum(dim=-1).mean()
+                else:
+                    imitation_loss = -log_probs.gather(1, labels[:, None]).mean()
+                value_loss = torch.nn.functional.mse_loss(values, returns)
+                loss = imitation_loss + value_coef * value_loss
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()

@@ -10,6 +10,7 @@ import torch
 from stable_baselines3 import PPO
 
 from envs.controller import PotentialFieldController
+from envs.planner import LatticePlanner
 from envs.scenarios import scenario_config
 from sb3_mafcoa import MAFCOAPolicy, make_vec_env
 from sb3_mafcoa.buffers import TeamRolloutBuffer
@@ -19,6 +20,7 @@ from sb3_mafcoa.imitation import (
     dagger_warm_start,
     discounted_returns,
     imitation_settings,
+    soft_targets,
 )
 from sb3_mafcoa.training import train
 
@@ -49,6 +51,11 @@ def test_settings_are_validated():
     assert imitation_settings({"expert": "planner"})["expert"] == "planner"
     with pytest.raises(ConfigError, match="imitation.expert='planer': unknown expert"):
         imitation_settings({"expert": "planer"})
+    with pytest.raises(ConfigError, match="soft_labels=0.1 needs an expert with action costs"):
+        imitation_settings({"soft_labels": 0.1})
+    assert imitation_settings({"expert": "planner", "soft_labels": 0.1})["soft_labels"] == 0.1
+    with pytest.raises(ConfigError, match="imitation.soft_labels=-1"):
+        imitation_settings({"expert": "planner", "soft_labels": -1})
     with pytest.raises(ConfigError, match="imitation=3"):
         load_config("mafcoa", "formation-3", None, ["imitation=3"])
 
@@ -87,6 +94,51 @@ def test_dagger_teaches_the_expert_actions():
     assert history[-1]["agent_steps"] == 2 * 150 * 6
     assert history[-1]["dataset_rows"] == 2 * 150 * 6
     assert after < before - 0.3, (before, after)
+
+
+def test_soft_targets():
+    costs = np.array([[0.0, 0.1, np.inf, 0.0, 100.0]])
+    got = soft_targets(costs, 0.1)
+    np.testing.assert_allclose(got.sum(), 1.0, rtol=1e-6)
+    np.testing.assert_allclose(got[0, 1] / got[0, 0], np.exp(-1.0), rtol=1e-5)
+    assert got[0, 2] == 0.0 and got[0, 4] < 1e-30 and got[0, 0] == got[0, 3]
+
+
+def test_soft_labels_teach_the_planner_costs():
+    """DAgger on soft targets lowers the policy's cross-entropy to held-out soft targets."""
+    env = make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3)
+    model = PPO(
+        MAFCOAPolicy,
+        env,
+        seed=0,
+        n_steps=32,
+        batch_size=48,
+        rollout_buffer_class=TeamRolloutBuffer,
+        policy_kwargs={"features_extractor_kwargs": {"embed_dim": 32, "lstm_dim": 16}},
+    )
+    planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
+    held_out_env = make_vec_env("obstacles-3", n_envs=2, seed=123, n_obstacles=3)
+    _, held_out, _ = _rollout(
+        model, planner, held_out_env, held_out_env.reset(), 100, True, soft_labels=0.05
+    )
+    held_out = {k: v.reshape(-1, *v.shape[2:]) for k, v in held_out.items()}
+    assert held_out["targets"].shape == (100 * 6, 5)
+    np.testing.assert_array_equal(held_out["targets"].argmax(-1), held_out["labels"])
+
+    def soft_cross_entropy() -> float:
+        obs = {
+            k: torch.as_tensor(v)
+            for k, v in held_out.items()
+            if k not in ("labels", "targets", "rewards", "dones")
+        }
+        with torch.no_grad():
+            log_probs = model.policy.get_distribution(obs).distribution.logits
+        return float(-(torch.as_tensor(held_out["targets"]) * log_probs).sum(-1).mean())
+
+    before = soft_cross_entropy()
+    history = dagger_warm_start(model, planner, 2, 150, epochs=6, soft_labels=0.05, verbose=False)
+    assert history[-1]["dataset_rows"] == 2 * 150 * 6
+    assert soft_cross_entropy() < before - 0.05
 
 
 def test_train_with_imitation_writes_its_record(tmp_path):

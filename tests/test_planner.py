@@ -7,6 +7,7 @@ import pytest
 
 from envs.controller import PotentialFieldController
 from envs.experts import EXPERTS, make_expert
+from envs.formation.formation import ACTION_DIRECTIONS
 from envs.planner import LatticePlanner
 from envs.scenarios import make_env, scenario_config
 from sb3_mafcoa.evaluation import evaluate, stack_observations
@@ -33,13 +34,24 @@ def test_plan_goes_round_a_static_obstacle():
     start = np.array([-0.4, 0.0])
     goals = np.tile([0.3, 0.0], (h, 1))
     obstacle = np.tile([[-0.1, 0.0]], (h, 1, 1))  # right on the straight line
-    action, path = planner._plan(start, goals, obstacle, np.array([0.08]), [], np.zeros((0, 2)))
+    costs, path = planner._plan(start, goals, obstacle, np.array([0.08]), [], np.zeros((0, 2)))
     clearance = np.linalg.norm(path - obstacle[:, 0], axis=-1) - 0.08 - 0.05
     assert (clearance >= 0).all(), clearance
     np.testing.assert_allclose(path[-1], goals[-1], atol=1e-9)  # and still gets there
     steps = np.abs(np.diff(np.vstack([start, path]), axis=0)).sum(axis=1)
     np.testing.assert_allclose(steps[steps > 0], 0.1)  # lattice moves only
-    assert 0 <= action < 5
+    assert costs.shape == (5,) and np.isfinite(costs).all()
+    np.testing.assert_allclose(path[0], start + 0.1 * ACTION_DIRECTIONS[np.argmin(costs)])
+
+
+def test_moves_into_a_wall_cost_infinity():
+    planner = LatticePlanner(scenario_config("obstacles-3"), horizon=4)
+    h = planner.horizon
+    start = np.array([0.95, 0.0])  # on the +x wall (1 - agent radius)
+    goals = np.tile([0.95, 0.0], (h, 1))
+    costs, _ = planner._plan(start, goals, np.zeros((h, 0, 2)), np.zeros(0), [], np.zeros((0, 2)))
+    assert costs[2] == np.inf and np.isfinite(np.delete(costs, 2)).all()
+    assert np.argmin(costs) == 0  # already there: stay
 
 
 def test_plan_yields_to_a_teammate_path():
@@ -65,6 +77,9 @@ def test_each_row_is_planned_from_its_own_observation():
     assert planner.act(obs) == dict(zip(env.agents, singles))
     again, _ = planner.predict(batch)
     assert again.tolist() == actions.tolist()
+    costs = planner.action_costs(batch)
+    assert costs.shape == (3, 5) and costs.argmin(axis=1).tolist() == actions.tolist()
+    assert isinstance(planner.predict(obs[env.agents[0]])[0], int)
 
 
 def test_planner_beats_the_classical_controller_at_12_obstacles():
