@@ -48,6 +48,23 @@ def run_command(config: dict[str, Any]) -> str:
     )
 
 
+def command_chain(config: dict[str, Any]) -> list[str]:
+    """The ``train`` commands that made a run, earliest first: when ``init_from`` names a
+    checkpoint of another run folder (``config.yml`` beside it or one level up), that run's
+    chain comes first. A checkpoint from elsewhere ends the chain."""
+    chain = [run_command(config)]
+    seen: set[Path] = set()
+    while config.get("init_from"):
+        start = Path(config["init_from"]).resolve().parent
+        found = [d / "config.yml" for d in (start, start.parent) if (d / "config.yml").is_file()]
+        if not found or found[0] in seen:
+            break
+        seen.add(found[0])
+        config = yaml.safe_load(found[0].read_text())
+        chain.insert(0, run_command(config))
+    return chain
+
+
 def ship(
     run_dir: str | Path,
     model: str,
@@ -73,6 +90,8 @@ def ship(
         "file": f"{name}.zip",
         "from": str(source),
         "command": run_command(config),
+        # with init_from: the commands that made the starting checkpoint, then this one
+        "commands": command_chain(config),
         "agent_steps": int(policy.num_timesteps),
         # PPO wall time of the run; none of it went into a warm-start model (imitation.zip)
         "train_wall_s": info.get("train_wall_s") if policy.num_timesteps else 0.0,

@@ -197,6 +197,24 @@ def test_shipping_the_warm_start_model_of_a_longer_run(tmp_path, monkeypatch):
     manifest = json.loads((tmp_path / "checkpoints" / "MANIFEST.json").read_text())
     assert manifest == {"mafcoa_formation-3": entry}
     assert (tmp_path / "checkpoints" / "mafcoa_formation-3.zip").is_file()
+    assert entry["commands"] == [entry["command"]]
+
+    # a second stage started from the first run's warm-start model records both commands
+    stage2 = load_config(
+        "mafcoa",
+        "formation-3",
+        None,
+        [
+            "n_timesteps=0",
+            *SMALL_RUN,
+            f"init_from={run / 'imitation.zip'}",
+            "imitation={iterations: 1, steps_per_iteration: 4, epochs: 1}",
+        ],
+    )
+    run2 = train(stage2, log_root=tmp_path / "logs", progress_bar=False, verbose=False)
+    entry2 = ship_module.ship(run2, "imitation.zip", "mafcoa_formation-3", episodes=1)
+    assert entry2["commands"] == [entry["command"], entry2["command"]]
+    assert f"init_from={run / 'imitation.zip'}" in entry2["command"]
 
 
 def test_zero_ppo_steps_only_with_a_warm_start(tmp_path):
