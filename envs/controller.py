@@ -21,6 +21,7 @@ from envs.formation.formation import (
     MPE_MASS,
 )
 from envs.formation.geometry import assign_vertices
+from envs.observations import agent_batch, require_whole_team
 
 
 class PotentialFieldController:
@@ -48,11 +49,7 @@ class PotentialFieldController:
         agent_margin: float = 0.05,
         agent_weight: float = 0.5,
     ) -> None:
-        if config.ego_nodes is not None:
-            raise ValueError(
-                "PotentialFieldController needs whole-team observations "
-                "(ego_nodes=None): the vertex assignment uses every agent"
-            )
+        require_whole_team(config, "PotentialFieldController")
         self.config = config
         self.obstacle_margin = obstacle_margin
         self.obstacle_weight = obstacle_weight
@@ -67,12 +64,7 @@ class PotentialFieldController:
         deterministic: bool = True,
     ) -> tuple[np.ndarray, None]:
         """Actions for a batch of agent observations (or one agent's), like SB3's ``predict``."""
-        obs = {k: np.asarray(v) for k, v in observation.items()}
-        single = obs["team_obs"].ndim == 2
-        if single:
-            obs = {k: v[None] for k, v in obs.items()}
-        index = obs["agent_index"].reshape(len(obs["team_obs"]), -1)
-        index = index.argmax(-1) if index.shape[1] > 1 else index[:, 0]
+        obs, index, single = agent_batch(observation)
         actions = np.array([self._act_one(obs, b, int(i)) for b, i in enumerate(index)])
         return (actions[0] if single else actions), None
 

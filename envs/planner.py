@@ -32,6 +32,7 @@ import numpy as np
 from envs.formation.config import FormationConfig
 from envs.formation.formation import ACTION_DIRECTIONS, DT
 from envs.formation.geometry import assign_vertices
+from envs.observations import agent_batch, require_whole_team
 
 _MOVES = ACTION_DIRECTIONS.astype(np.int64)  # (5, 2) lattice steps of the actions
 
@@ -61,11 +62,7 @@ class LatticePlanner:
                 f"LatticePlanner needs dynamics='kinematic' (got {config.dynamics!r}): "
                 "its search runs on the lattice of exact kinematic moves"
             )
-        if config.ego_nodes is not None:
-            raise ValueError(
-                "LatticePlanner needs whole-team observations (ego_nodes=None): "
-                "the vertex assignment uses every agent"
-            )
+        require_whole_team(config, "LatticePlanner")
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"horizon={horizon!r}: must be an integer >= 1")
         for name, value in (("obstacle_margin", obstacle_margin), ("agent_margin", agent_margin)):
@@ -104,12 +101,7 @@ class LatticePlanner:
         planned cost over the horizon when the agent takes that action first (``inf`` into a
         wall). ``predict`` takes the argmin; the DAgger warm start can learn from all five
         (``imitation.soft_labels``)."""
-        obs = {k: np.asarray(v) for k, v in observation.items()}
-        single = obs["team_obs"].ndim == 2
-        if single:
-            obs = {k: v[None] for k, v in obs.items()}
-        index = obs["agent_index"].reshape(len(obs["team_obs"]), -1)
-        index = index.argmax(-1) if index.shape[1] > 1 else index[:, 0]
+        obs, index, single = agent_batch(observation)
         costs = np.stack([self._costs_one(obs, b, int(i)) for b, i in enumerate(index)])
         return costs[0] if single else costs
 

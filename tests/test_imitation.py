@@ -60,6 +60,19 @@ def test_settings_are_validated():
         load_config("mafcoa", "formation-3", None, ["imitation=3"])
 
 
+def _small_model(env) -> PPO:
+    """A small MAFC-OA PPO model on ``env`` (seconds to train)."""
+    return PPO(
+        MAFCOAPolicy,
+        env,
+        seed=0,
+        n_steps=32,
+        batch_size=48,
+        rollout_buffer_class=TeamRolloutBuffer,
+        policy_kwargs={"features_extractor_kwargs": {"embed_dim": 32, "lstm_dim": 16}},
+    )
+
+
 def _expert_nll(model: PPO, expert: PotentialFieldController, data: dict) -> float:
     """Mean negative log-likelihood of the expert's labels under the policy."""
     obs = {
@@ -72,15 +85,7 @@ def _expert_nll(model: PPO, expert: PotentialFieldController, data: dict) -> flo
 
 def test_dagger_teaches_the_expert_actions():
     env = make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3)
-    model = PPO(
-        MAFCOAPolicy,
-        env,
-        seed=0,
-        n_steps=32,
-        batch_size=48,
-        rollout_buffer_class=TeamRolloutBuffer,
-        policy_kwargs={"features_extractor_kwargs": {"embed_dim": 32, "lstm_dim": 16}},
-    )
+    model = _small_model(env)
     expert = PotentialFieldController(scenario_config("obstacles-3", n_obstacles=3))
     held_out_env = make_vec_env("obstacles-3", n_envs=2, seed=123, n_obstacles=3)
     _, held_out, _ = _rollout(model, expert, held_out_env, held_out_env.reset(), 100, True)
@@ -107,15 +112,7 @@ def test_soft_targets():
 def test_soft_labels_teach_the_planner_costs():
     """DAgger on soft targets lowers the policy's cross-entropy to held-out soft targets."""
     env = make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3)
-    model = PPO(
-        MAFCOAPolicy,
-        env,
-        seed=0,
-        n_steps=32,
-        batch_size=48,
-        rollout_buffer_class=TeamRolloutBuffer,
-        policy_kwargs={"features_extractor_kwargs": {"embed_dim": 32, "lstm_dim": 16}},
-    )
+    model = _small_model(env)
     planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
     held_out_env = make_vec_env("obstacles-3", n_envs=2, seed=123, n_obstacles=3)
     _, held_out, _ = _rollout(
