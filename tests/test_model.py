@@ -83,6 +83,32 @@ def test_zero_obstacles_work_and_give_zero_h_o():
     assert torch.count_nonzero(h_o) == 0
 
 
+def test_packed_obstacle_lstm_equals_one_row_at_a_time():
+    """The Multi-LSTM packs the real rows of a batch with mixed lengths (0-12 obstacles); each
+    row's h_o, and its gradient, equals running the LSTM over that row's real rows alone."""
+    ext = make_policy(n_agents=3).features_extractor
+    lstm = ext.obstacle_lstm
+    rng = np.random.default_rng(0)
+    lengths = [0, 1, 12, 3, 0, 2, 7, 1]
+    obstacles = torch.tensor(rng.normal(size=(len(lengths), 12, 6)), dtype=torch.float32)
+    mask = (torch.arange(12)[None] < torch.tensor(lengths)[:, None]).float()
+    obstacles.requires_grad_(True)
+    h_o = ext._encode_obstacles(obstacles, mask)
+    (h_o**2).sum().backward()
+    grad = obstacles.grad.clone()
+    for row, length in enumerate(lengths):
+        alone = obstacles.detach()[row : row + 1, :length].clone().requires_grad_(True)
+        if length == 0:
+            assert torch.count_nonzero(h_o[row]) == 0
+            assert torch.count_nonzero(grad[row]) == 0
+            continue
+        out, _ = lstm(alone)
+        torch.testing.assert_close(h_o[row], out[0, -1], atol=1e-6, rtol=1e-5)
+        (out[0, -1] ** 2).sum().backward()
+        torch.testing.assert_close(grad[row, :length], alone.grad[0], atol=1e-6, rtol=1e-5)
+        assert torch.count_nonzero(grad[row, length:]) == 0
+
+
 def test_obstacle_order_matters_closest_last_weighs_most():
     """The Multi-LSTM reads farthest first, closest last (the env's order): the last row leaves
     the strongest trace in h_o, as the paper argues; reversing the order changes h_o."""
