@@ -39,7 +39,12 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "learning_rate": 1e-3,
     "value_coef": 0.5,
     "soft_labels": 0.0,
+    "regret_weight": 0.0,
 }
+#: regrets (an action's cost-to-go above the best one's) are clipped here for ``regret_weight``:
+#: a predicted collision (+100) then weighs like one unit of detour, so the term cannot swamp the
+#: cross-entropy, and it still dwarfs the near-ties (median 0.03, docs/experiments.md E24)
+REGRET_CAP = 1.0
 #: the expert imitated, a name of :data:`envs.experts.EXPERTS` (not an argument of
 #: :func:`dagger_warm_start`, which takes the expert object)
 DEFAULT_EXPERT = "classical"
@@ -62,16 +67,17 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ConfigError(f"imitation.{key}={value!r}: must be an integer >= 1")
-    for key in ("learning_rate", "value_coef", "soft_labels"):
+    for key in ("learning_rate", "value_coef", "soft_labels", "regret_weight"):
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
             raise ConfigError(f"imitation.{key}={value!r}: must be a number >= 0")
-    if merged["soft_labels"] > 0 and not hasattr(EXPERTS[merged["expert"]], "action_costs"):
-        with_costs = [name for name, cls in EXPERTS.items() if hasattr(cls, "action_costs")]
-        raise ConfigError(
-            f"imitation.soft_labels={merged['soft_labels']!r} needs an expert with action costs "
-            f"({', '.join(with_costs)}); imitation.expert is {merged['expert']!r}"
-        )
+    for key in ("soft_labels", "regret_weight"):
+        if merged[key] > 0 and not hasattr(EXPERTS[merged["expert"]], "action_costs"):
+            with_costs = [name for name, cls in EXPERTS.items() if hasattr(cls, "action_costs")]
+            raise ConfigError(
+                f"imitation.{key}={merged[key]!r} needs an expert with action costs "
+                f"({', '.join(with_costs)}); imitation.expert is {merged['expert']!r}"
+            )
     return merged
 
 
@@ -91,6 +97,12 @@ def soft_targets(costs: np.ndarray, temperature: float) -> np.ndarray:
     shifted = costs - costs.min(axis=-1, keepdims=True)
     weights = np.exp(-shifted / temperature)
     return (weights / weights.sum(axis=-1, keepdims=True)).astype(np.float32)
+
+
+def clipped_regrets(costs: np.ndarray, cap: float = REGRET_CAP) -> np.ndarray:
+    """``min(cost - min cost, cap)`` per action (``inf`` costs give ``cap``)."""
+    shifted = costs - costs.min(axis=-1, keepdims=True)
+    return np.minimum(shifted, cap).astype(np.float32)
 
 
 def _imitation_terms(
@@ -123,19 +135,24 @@ def _rollout(
     steps: int,
     follow_expert: bool,
     soft_labels: float = 0.0,
+    regrets: bool = False,
 ) -> tuple[dict, dict[str, np.ndarray], list[dict]]:
     """``steps`` vec-env steps; returns the next observation, the data (leading dims
     ``(steps, rows)``) and the finished episodes' info dicts. With ``soft_labels`` > 0 the
-    data also holds ``targets``, the softmax of the expert's negated action costs."""
+    data also holds ``targets``, the softmax of the expert's negated action costs; with
+    ``regrets``, ``regrets``, their clipped excess over the best action (:func:`clipped_regrets`)."""
     keys = list(obs)
-    extra = ["targets"] if soft_labels > 0 else []
+    extra = (["targets"] if soft_labels > 0 else []) + (["regrets"] if regrets else [])
     stored: dict[str, list] = {k: [] for k in [*keys, "labels", *extra, "rewards", "dones"]}
     episodes = []
     for _ in range(steps):
-        if soft_labels > 0:
+        if soft_labels > 0 or regrets:
             costs = expert.action_costs(obs)
             labels = costs.argmin(axis=-1)
-            stored["targets"].append(soft_targets(costs, soft_labels))
+            if soft_labels > 0:
+                stored["targets"].append(soft_targets(costs, soft_labels))
+            if regrets:
+                stored["regrets"].append(clipped_regrets(costs))
         else:
             labels, _ = expert.predict(obs)
         if follow_expert:
@@ -162,6 +179,7 @@ def dagger_warm_start(
     learning_rate: float = 1e-3,
     value_coef: float = 0.5,
     soft_labels: float = 0.0,
+    regret_weight: float = 0.0,
     verbose: bool = True,
     logger: Any = None,
 ) -> list[dict[str, float]]:
@@ -179,6 +197,10 @@ def dagger_warm_start(
         on ``softmax(-cost / soft_labels)`` of the expert's ``action_costs`` (an expert that has
         them, e.g. the planner), so the policy also learns which actions are nearly as good and
         which collide.
+    :param regret_weight: w > 0 adds ``w * E_pi[min(cost - min cost, REGRET_CAP)]``, the policy's
+        expected clipped regret under the expert's ``action_costs`` (cost-sensitive imitation, as
+        in AggreVaTe). Unlike the cross-entropy, it pushes on the probability of each costly
+        action in proportion to its cost, so the rare states with a colliding action count.
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
     :return: one record per round: agent-steps so far, accuracy, losses, learner success.
@@ -199,7 +221,7 @@ def dagger_warm_start(
     start = time.perf_counter()
     for it in range(iterations):
         obs, data, episodes = _rollout(
-            model, expert, env, obs, steps_per_iteration, it == 0, soft_labels
+            model, expert, env, obs, steps_per_iteration, it == 0, soft_labels, regret_weight > 0
         )
         agent_steps += steps_per_iteration * rows
         data["returns"] = discounted_returns(data.pop("rewards"), data.pop("dones"), gamma)
@@ -219,7 +241,7 @@ def dagger_warm_start(
                 batch = {
                     k: torch.as_tensor(flat[k][idx], device=policy.device)
                     for k in flat
-                    if k not in ("labels", "targets", "returns")
+                    if k not in ("labels", "targets", "regrets", "returns")
                 }
                 labels = torch.as_tensor(flat["labels"][idx], device=policy.device).long()
                 returns = torch.as_tensor(flat["returns"][idx], device=policy.device)
@@ -229,6 +251,10 @@ def dagger_warm_start(
                     imitation_loss = -(targets * log_probs).sum(dim=-1).mean()
                 else:
                     imitation_loss = -log_probs.gather(1, labels[:, None]).mean()
+                if regret_weight > 0:
+                    regrets = torch.as_tensor(flat["regrets"][idx], device=policy.device)
+                    expected_regret = (log_probs.exp() * regrets).sum(dim=-1).mean()
+                    imitation_loss = imitation_loss + regret_weight * expected_regret
                 value_loss = torch.nn.functional.mse_loss(values, returns)
                 loss = imitation_loss + value_coef * value_loss
                 optimizer.zero_grad()

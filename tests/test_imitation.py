@@ -16,7 +16,9 @@ from sb3_mafcoa import MAFCOAPolicy, make_vec_env
 from sb3_mafcoa.buffers import TeamRolloutBuffer
 from sb3_mafcoa.config import ConfigError, load_config
 from sb3_mafcoa.imitation import (
+    REGRET_CAP,
     _rollout,
+    clipped_regrets,
     dagger_warm_start,
     discounted_returns,
     imitation_settings,
@@ -56,6 +58,11 @@ def test_settings_are_validated():
     assert imitation_settings({"expert": "planner", "soft_labels": 0.1})["soft_labels"] == 0.1
     with pytest.raises(ConfigError, match="imitation.soft_labels=-1"):
         imitation_settings({"expert": "planner", "soft_labels": -1})
+    with pytest.raises(ConfigError, match="regret_weight=2 needs an expert with action costs"):
+        imitation_settings({"regret_weight": 2})
+    with pytest.raises(ConfigError, match="imitation.regret_weight=-1"):
+        imitation_settings({"expert": "planner", "regret_weight": -1})
+    assert imitation_settings({})["regret_weight"] == 0.0
     with pytest.raises(ConfigError, match="imitation=3"):
         load_config("mafcoa", "formation-3", None, ["imitation=3"])
 
@@ -107,6 +114,52 @@ def test_soft_targets():
     np.testing.assert_allclose(got.sum(), 1.0, rtol=1e-6)
     np.testing.assert_allclose(got[0, 1] / got[0, 0], np.exp(-1.0), rtol=1e-5)
     assert got[0, 2] == 0.0 and got[0, 4] < 1e-30 and got[0, 0] == got[0, 3]
+
+
+def test_clipped_regrets():
+    costs = np.array([[0.5, 0.53, np.inf, 100.5, 0.5]])
+    np.testing.assert_allclose(
+        clipped_regrets(costs), [[0.0, 0.03, REGRET_CAP, REGRET_CAP, 0.0]], atol=1e-6
+    )
+
+
+def test_regret_weight_lowers_the_expected_regret():
+    """Same data, same start: the run with the regret term puts less probability on costly
+    actions of held-out states than the run without it."""
+    planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
+    held_out_env = make_vec_env("obstacles-3", n_envs=2, seed=123, n_obstacles=3)
+    start = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+    _, held_out, _ = _rollout(
+        start, planner, held_out_env, held_out_env.reset(), 60, True, regrets=True
+    )
+    held_out = {k: v.reshape(-1, *v.shape[2:]) for k, v in held_out.items()}
+    regrets = torch.as_tensor(held_out.pop("regrets"))
+    obs = {
+        k: torch.as_tensor(v)
+        for k, v in held_out.items()
+        if k not in ("labels", "rewards", "dones")
+    }
+
+    def expected_regret_after(weight: float) -> float:
+        model = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+        model.policy.load_state_dict(start.policy.state_dict())
+        np.random.seed(0)
+        torch.manual_seed(0)
+        dagger_warm_start(
+            model,
+            planner,
+            1,
+            100,
+            epochs=8,
+            learning_rate=3e-3,
+            regret_weight=weight,
+            verbose=False,
+        )
+        with torch.no_grad():
+            probs = model.policy.get_distribution(obs).distribution.probs
+        return float((probs * regrets).sum(-1).mean())
+
+    assert expected_regret_after(50.0) < 0.8 * expected_regret_after(0.0)
 
 
 def test_soft_labels_teach_the_planner_costs():
