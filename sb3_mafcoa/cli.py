@@ -1,4 +1,4 @@
-"""``python -m sb3_mafcoa {main,train,evaluate,render,table,plot,sweep,report,ship}`` (also
+"""``python -m sb3_mafcoa {main,train,evaluate,render,diagnose,table,plot,sweep,report,ship}`` (also
 
 Bad input (unknown scenario, missing or foreign checkpoint, config typo) ends with a one-line
 ``error: ...`` on stderr and exit code 2, not a traceback.
@@ -115,6 +115,24 @@ def cmd_render(args: argparse.Namespace) -> int:
         f"wrote {path}: success={result.success} min_distance={result.min_distance:.3f} "
         f"collisions={result.collisions} steps={result.episode_steps}"
     )
+    return 0
+
+
+def cmd_diagnose(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.diagnosis import MARKDOWN_HEADER, regret_report
+
+    scenario = _scenario_of(args)
+    kwargs = _env_kwargs(args.env)
+    if args.obstacles is not None:
+        kwargs["n_obstacles"] = args.obstacles
+    policy, name = _policy_for(args.model, scenario, kwargs, args.expert)
+    report = regret_report(policy, scenario, args.episodes, args.seed, args.window, **kwargs)
+    print(f"{name} on {scenario} {kwargs or ''}: decisions against the lattice planner")
+    print(MARKDOWN_HEADER)
+    print(report.row())
+    if args.out:
+        Path(args.out).write_text(json.dumps(report.as_dict(), indent=2))
+        print(f"wrote {args.out}")
     return 0
 
 
@@ -264,6 +282,17 @@ def build_parser() -> argparse.ArgumentParser:
     add_policy_args(p)
     p.add_argument("--out", default="episode.gif")
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser(
+        "diagnose", help="a policy's decisions against the lattice planner's action costs"
+    )
+    add_policy_args(p)
+    p.set_defaults(seed=7000)
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--obstacles", type=int, help="obstacle count (default: the scenario's)")
+    p.add_argument("--window", type=int, default=3, help="steps a flagged choice is blamed for")
+    p.add_argument("--out", help="write the counts as JSON")
+    p.set_defaults(func=cmd_diagnose)
 
     p = sub.add_parser("table", help="the paper's Table 1 grid for checkpoints + the controller")
     p.add_argument(
