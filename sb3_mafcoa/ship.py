@@ -51,17 +51,19 @@ def run_command(config: dict[str, Any]) -> str:
 def command_chain(config: dict[str, Any]) -> list[str]:
     """The ``train`` commands that made a run, earliest first: when ``init_from`` names a
     checkpoint of another run folder (``config.yml`` beside it or one level up), that run's
-    chain comes first. A checkpoint from elsewhere ends the chain."""
+    chain comes first, with ``--run-dir`` set to that folder (as ``init_from`` spells it), so
+    the next command finds the checkpoint where it reads it. A checkpoint from elsewhere ends
+    the chain."""
     chain = [run_command(config)]
     seen: set[Path] = set()
     while config.get("init_from"):
-        start = Path(config["init_from"]).resolve().parent
-        found = [d / "config.yml" for d in (start, start.parent) if (d / "config.yml").is_file()]
-        if not found or found[0] in seen:
+        given = Path(config["init_from"]).parent
+        found = [d for d in (given, given.parent) if (d / "config.yml").is_file()]
+        if not found or found[0].resolve() in seen:
             break
-        seen.add(found[0])
-        config = yaml.safe_load(found[0].read_text())
-        chain.insert(0, run_command(config))
+        seen.add(found[0].resolve())
+        config = yaml.safe_load((found[0] / "config.yml").read_text())
+        chain.insert(0, f"{run_command(config)} --run-dir {found[0]}")
     return chain
 
 

@@ -263,7 +263,8 @@ def test_shipping_the_warm_start_model_of_a_longer_run(tmp_path, monkeypatch):
     )
     run2 = train(stage2, log_root=tmp_path / "logs", progress_bar=False, verbose=False)
     entry2 = ship_module.ship(run2, "imitation.zip", "mafcoa_formation-3", episodes=1)
-    assert entry2["commands"] == [entry["command"], entry2["command"]]
+    # the first stage writes to the folder the second stage's init_from reads
+    assert entry2["commands"] == [f"{entry['command']} --run-dir {run}", entry2["command"]]
     assert f"init_from={run / 'imitation.zip'}" in entry2["command"]
 
 
