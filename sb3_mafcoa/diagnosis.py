@@ -84,6 +84,7 @@ def regret_report(
     for k in range(episodes):
         obs, _ = env.reset(seed=seed + k)
         agents = env.agents[:]
+        # per-step collision counts: the env's info dicts carry them only at episode end
         core = env.unwrapped
         since_flag = np.full(len(agents), window)  # steps since each agent's last flagged choice
         before_o = np.zeros(len(agents), dtype=np.int64)
