@@ -87,8 +87,8 @@ def regret_report(
         # per-step collision counts: the env's info dicts carry them only at episode end
         core = env.unwrapped
         since_flag = np.full(len(agents), window)  # steps since each agent's last flagged choice
-        before_o = np.zeros(len(agents), dtype=np.int64)
-        before_a = np.zeros(len(agents), dtype=np.int64)
+        seen_o = np.zeros(len(agents), dtype=np.int64)  # the counters after the last step
+        seen_a = np.zeros(len(agents), dtype=np.int64)
         info: dict = {}
         while env.agents:
             batch = stack_observations(obs, agents)
@@ -104,13 +104,11 @@ def regret_report(
             regrets.append(chosen - best)
             since_flag = np.where(is_flagged, 0, since_flag + 1)
             obs, _, _, _, info = env.step({a: int(actions[i]) for i, a in enumerate(agents)})
-            new_o = core.collisions_obstacle - before_o
-            new_a = core.collisions_agent - before_a
-            before_o, before_a = core.collisions_obstacle.copy(), core.collisions_agent.copy()
-            collided = (new_o > 0) | (new_a > 0)
-            hit_obstacle += int((new_o > 0).sum())
-            hit_agent += int((new_a > 0).sum())
-            after_flag += int((collided & (since_flag < window)).sum())
+            hit_o, hit_a = core.collisions_obstacle > seen_o, core.collisions_agent > seen_a
+            seen_o, seen_a = core.collisions_obstacle.copy(), core.collisions_agent.copy()
+            hit_obstacle += int(hit_o.sum())
+            hit_agent += int(hit_a.sum())
+            after_flag += int(((hit_o | hit_a) & (since_flag < window)).sum())
         successes += int(bool(info[agents[0]]["success"]))
     regret = np.concatenate(regrets)
     p50, p90, p99 = np.quantile(regret, [0.5, 0.9, 0.99])

@@ -92,17 +92,20 @@ def discounted_returns(rewards: np.ndarray, dones: np.ndarray, gamma: float) -> 
     return out
 
 
+def _excess_costs(costs: np.ndarray) -> np.ndarray:
+    """Each action's cost above the best action's, over the last axis."""
+    return costs - costs.min(axis=-1, keepdims=True)
+
+
 def soft_targets(costs: np.ndarray, temperature: float) -> np.ndarray:
     """``softmax(-costs / temperature)`` over the last axis, ``inf`` costs getting 0."""
-    shifted = costs - costs.min(axis=-1, keepdims=True)
-    weights = np.exp(-shifted / temperature)
+    weights = np.exp(-_excess_costs(costs) / temperature)
     return (weights / weights.sum(axis=-1, keepdims=True)).astype(np.float32)
 
 
 def clipped_regrets(costs: np.ndarray, cap: float = REGRET_CAP) -> np.ndarray:
     """``min(cost - min cost, cap)`` per action (``inf`` costs give ``cap``)."""
-    shifted = costs - costs.min(axis=-1, keepdims=True)
-    return np.minimum(shifted, cap).astype(np.float32)
+    return np.minimum(_excess_costs(costs), cap).astype(np.float32)
 
 
 def _imitation_terms(
