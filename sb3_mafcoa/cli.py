@@ -1,4 +1,4 @@
-"""``python -m sb3_mafcoa {main,train,evaluate,render,diagnose,table,plot,sweep,report,ship}`` (also
+"""``python -m sb3_mafcoa {main,train,evaluate,render,diagnose,table,select,plot,sweep,report,ship}`` (also
 
 Bad input (unknown scenario, missing or foreign checkpoint, config typo) ends with a one-line
 ``error: ...`` on stderr and exit code 2, not a traceback.
@@ -159,6 +159,25 @@ def cmd_table(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_select(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.selection import rank_candidates, selection_markdown, write_selection
+
+    candidates: dict[str, str] = {}
+    for text in args.candidates:
+        if "=" not in text:
+            raise ConfigError(f"candidate {text!r}: expected name=path")
+        name, path = text.split("=", 1)
+        if name in candidates:
+            raise ConfigError(f"candidate name {name!r} given twice")
+        candidates[name] = path
+    ranked = rank_candidates(candidates, args.scenario, args.episodes, args.seed, args.obstacles)
+    print(selection_markdown(ranked, args.episodes, args.seed))
+    print(f"selected: {ranked[0].name} ({ranked[0].checkpoint})")
+    if args.out:
+        print(f"wrote {write_selection(ranked, args.out, args.episodes, args.seed)}")
+    return 0
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from sb3_mafcoa.plotting import plot_runs
 
@@ -315,6 +334,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-classical", action="store_true", help="leave out the classical controller")
     p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser(
+        "select", help="rank checkpoints on held-out seeds (not Table 1's) to pick one to ship"
+    )
+    p.add_argument("candidates", nargs="+", metavar="NAME=PATH", help="checkpoints to rank")
+    p.add_argument("--scenario", required=True, help="e.g. obstacles-6")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=7000, help="first seed; must miss 1000..1099")
+    p.add_argument("--obstacles", type=int, nargs="+", default=[1, 6, 12])
+    p.add_argument("--out", help="write OUT.md and OUT.json")
+    p.set_defaults(func=cmd_select)
 
     p = sub.add_parser("plot", help="Fig. 5/6-style training curves of runs")
     p.add_argument("runs", nargs="+", help="run folders (with progress.csv)")

@@ -20,6 +20,7 @@ logged (``imitation/agent_steps``) and written to ``imitation.json`` by the trai
 
 from __future__ import annotations
 
+import inspect
 import time
 from typing import Any
 
@@ -40,6 +41,7 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "value_coef": 0.5,
     "soft_labels": 0.0,
     "regret_weight": 0.0,
+    "final_learning_rate": None,
 }
 #: regrets (an action's cost-to-go above the best one's) are clipped here for ``regret_weight``:
 #: a predicted collision (+100) then weighs like one unit of detour, so the term cannot swamp the
@@ -54,15 +56,16 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
     """Defaults merged with ``settings``; unknown keys and bad values raise :class:`ConfigError`."""
     from envs.experts import EXPERTS
 
-    accepted = [*IMITATION_DEFAULTS, "expert"]
+    accepted = [*IMITATION_DEFAULTS, "expert", "expert_kwargs"]
     for key in settings:
         if key not in accepted:
             raise ConfigError(f"unknown imitation key {key!r}; accepted: {', '.join(accepted)}")
-    merged = {**IMITATION_DEFAULTS, "expert": DEFAULT_EXPERT, **settings}
+    merged = {**IMITATION_DEFAULTS, "expert": DEFAULT_EXPERT, "expert_kwargs": {}, **settings}
     if merged["expert"] not in EXPERTS:
         raise ConfigError(
             f"imitation.expert={merged['expert']!r}: unknown expert; known: {', '.join(EXPERTS)}"
         )
+    _check_expert_kwargs(merged["expert"], merged["expert_kwargs"], EXPERTS)
     for key in ("iterations", "steps_per_iteration", "epochs", "batch_size"):
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -71,6 +74,14 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
             raise ConfigError(f"imitation.{key}={value!r}: must be a number >= 0")
+    final = merged["final_learning_rate"]
+    if final is not None and (
+        isinstance(final, bool) or not isinstance(final, (int, float)) or final <= 0
+    ):
+        raise ConfigError(
+            f"imitation.final_learning_rate={final!r}: must be a number > 0, or null to keep "
+            "learning_rate in every round"
+        )
     for key in ("soft_labels", "regret_weight"):
         if merged[key] > 0 and not hasattr(EXPERTS[merged["expert"]], "action_costs"):
             with_costs = [name for name, cls in EXPERTS.items() if hasattr(cls, "action_costs")]
@@ -79,6 +90,20 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
                 f"({', '.join(with_costs)}); imitation.expert is {merged['expert']!r}"
             )
     return merged
+
+
+def _check_expert_kwargs(name: str, kwargs: Any, experts: dict[str, type]) -> None:
+    """``imitation.expert_kwargs`` must be a mapping of the expert's constructor arguments
+    (their values are checked by the constructor when the expert is built)."""
+    if not isinstance(kwargs, dict):
+        raise ConfigError(f"imitation.expert_kwargs={kwargs!r}: must be a mapping")
+    params = [p for p in inspect.signature(experts[name]).parameters if p != "config"]
+    for key in kwargs:
+        if key not in params:
+            raise ConfigError(
+                f"imitation.expert_kwargs: {key!r} is not an argument of the {name} expert; "
+                f"accepted: {', '.join(params)}"
+            )
 
 
 def discounted_returns(rewards: np.ndarray, dones: np.ndarray, gamma: float) -> np.ndarray:
@@ -106,6 +131,18 @@ def soft_targets(costs: np.ndarray, temperature: float) -> np.ndarray:
 def clipped_regrets(costs: np.ndarray, cap: float = REGRET_CAP) -> np.ndarray:
     """``min(cost - min cost, cap)`` per action (``inf`` costs give ``cap``)."""
     return np.minimum(_excess_costs(costs), cap).astype(np.float32)
+
+
+def round_learning_rates(
+    learning_rate: float, final_learning_rate: float | None, iterations: int
+) -> list[float]:
+    """Adam's step size per DAgger round: ``learning_rate`` in every round, or a geometric
+    decay from it (round 0) to ``final_learning_rate`` (the last round). A single round keeps
+    ``learning_rate``."""
+    if final_learning_rate is None or iterations == 1:
+        return [float(learning_rate)] * iterations
+    ratio = final_learning_rate / learning_rate
+    return [float(learning_rate * ratio ** (it / (iterations - 1))) for it in range(iterations)]
 
 
 def _imitation_terms(
@@ -183,6 +220,7 @@ def dagger_warm_start(
     value_coef: float = 0.5,
     soft_labels: float = 0.0,
     regret_weight: float = 0.0,
+    final_learning_rate: float | None = None,
     verbose: bool = True,
     logger: Any = None,
 ) -> list[dict[str, float]]:
@@ -204,6 +242,9 @@ def dagger_warm_start(
         expected clipped regret under the expert's ``action_costs`` (cost-sensitive imitation, as
         in AggreVaTe). Unlike the cross-entropy, it pushes on the probability of each costly
         action in proportion to its cost, so the rare states with a colliding action count.
+    :param final_learning_rate: None keeps ``learning_rate`` in every round; a value decays the
+        step size geometrically over the rounds, reaching it in the last one
+        (:func:`round_learning_rates`).
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
     :return: one record per round: agent-steps so far, accuracy, losses, learner success.
@@ -217,6 +258,7 @@ def dagger_warm_start(
     gamma = float(model.gamma)
     policy = model.policy
     optimizer = torch.optim.Adam(policy.parameters(), lr=learning_rate)
+    learning_rates = round_learning_rates(learning_rate, final_learning_rate, iterations)
     dataset: dict[str, list[np.ndarray]] = {}
     history: list[dict[str, float]] = []
     obs = env.reset()
@@ -233,6 +275,8 @@ def dagger_warm_start(
         flat = {k: np.concatenate(v) for k, v in dataset.items()}
         total_steps = len(flat["labels"]) // rows
         per_batch = max(1, batch_size // n)
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rates[it]
         policy.set_training_mode(True)
         losses, correct, seen = [], 0, 0
         for _ in range(epochs):
@@ -273,6 +317,7 @@ def dagger_warm_start(
             "dataset_rows": len(flat["labels"]),
             "loss": float(np.mean(losses)),
             "accuracy": correct / max(seen, 1),
+            "learning_rate": learning_rates[it],
             "episodes": len(episodes) // n,
             "rollout_success": float(np.mean([e["success"] for e in episodes]))
             if episodes
@@ -282,7 +327,7 @@ def dagger_warm_start(
         }
         history.append(record)
         if logger is not None:
-            for k in ("agent_steps", "loss", "accuracy", "rollout_success"):
+            for k in ("agent_steps", "loss", "accuracy", "rollout_success", "learning_rate"):
                 logger.record(f"imitation/{k}", record[k])
             logger.dump(step=it)
         if verbose:
@@ -290,6 +335,7 @@ def dagger_warm_start(
                 f"[dagger] round {it + 1}/{iterations} ({record['follows']}): "
                 f"{agent_steps} agent-steps, {record['dataset_rows']} rows, "
                 f"accuracy {record['accuracy']:.3f}, loss {record['loss']:.3f}, "
+                f"lr {record['learning_rate']:.2g}, "
                 f"rollout success {record['rollout_success']:.2f} "
                 f"({record['episodes']} episodes), {record['wall_s']:.0f}s",
                 flush=True,

@@ -226,9 +226,16 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
 
     settings = dict(config.imitation)
     name = settings.pop("expert", DEFAULT_EXPERT)
-    expert = make_expert(name, scenario_config(config.scenario, **config.env_kwargs))
+    expert_kwargs = settings.pop("expert_kwargs", {})
+    try:
+        expert = make_expert(
+            name, scenario_config(config.scenario, **config.env_kwargs), **expert_kwargs
+        )
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"imitation.expert_kwargs={expert_kwargs!r}: {exc}") from exc
     if verbose:
-        print(f"[dagger] expert: {name} ({type(expert).__name__})", flush=True)
+        extra = f" {expert_kwargs}" if expert_kwargs else ""
+        print(f"[dagger] expert: {name} ({type(expert).__name__}){extra}", flush=True)
     imitation_log = configure(str(run_dir / "imitation"), ["csv"])
     history = dagger_warm_start(model, expert, **settings, verbose=verbose, logger=imitation_log)
     (run_dir / "imitation.json").write_text(json.dumps(history, indent=2))

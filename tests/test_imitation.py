@@ -22,6 +22,7 @@ from sb3_mafcoa.imitation import (
     dagger_warm_start,
     discounted_returns,
     imitation_settings,
+    round_learning_rates,
     soft_targets,
 )
 from sb3_mafcoa.training import train
@@ -63,6 +64,16 @@ def test_settings_are_validated():
     with pytest.raises(ConfigError, match="imitation.regret_weight=-1"):
         imitation_settings({"expert": "planner", "regret_weight": -1})
     assert imitation_settings({})["regret_weight"] == 0.0
+    assert imitation_settings({})["final_learning_rate"] is None
+    assert imitation_settings({})["expert_kwargs"] == {}
+    with pytest.raises(ConfigError, match="'agent_marign' is not an argument of the planner"):
+        imitation_settings({"expert": "planner", "expert_kwargs": {"agent_marign": 0.1}})
+    with pytest.raises(ConfigError, match="imitation.expert_kwargs=0.1: must be a mapping"):
+        imitation_settings({"expert": "planner", "expert_kwargs": 0.1})
+    assert imitation_settings({"final_learning_rate": 1e-4})["final_learning_rate"] == 1e-4
+    for bad in (0, -1e-4, "low", True):
+        with pytest.raises(ConfigError, match="imitation.final_learning_rate="):
+            imitation_settings({"final_learning_rate": bad})
     with pytest.raises(ConfigError, match="imitation=3"):
         load_config("mafcoa", "formation-3", None, ["imitation=3"])
 
@@ -106,6 +117,33 @@ def test_dagger_teaches_the_expert_actions():
     assert history[-1]["agent_steps"] == 2 * 150 * 6
     assert history[-1]["dataset_rows"] == 2 * 150 * 6
     assert after < before - 0.3, (before, after)
+
+
+def test_round_learning_rates_decay_geometrically():
+    assert round_learning_rates(1e-3, None, 3) == [1e-3] * 3
+    np.testing.assert_allclose(round_learning_rates(1e-3, 1e-4, 3), [1e-3, 10**-3.5, 1e-4])
+    assert round_learning_rates(1e-3, 1e-4, 1) == [1e-3]
+
+
+def test_dagger_rounds_use_the_decayed_learning_rate():
+    """A last round at a step size near 0 leaves the weights where the first round put them."""
+    expert = PotentialFieldController(scenario_config("obstacles-3", n_obstacles=1))
+
+    def weights_after(iterations: int, final: float | None) -> tuple[torch.Tensor, list[dict]]:
+        model = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=1))
+        np.random.seed(0)
+        torch.manual_seed(0)
+        history = dagger_warm_start(
+            model, expert, iterations, 8, epochs=2, final_learning_rate=final, verbose=False
+        )
+        return torch.nn.utils.parameters_to_vector(model.policy.parameters()), history
+
+    one_round, _ = weights_after(1, None)
+    frozen_second, history = weights_after(2, 1e-12)
+    moving_second, _ = weights_after(2, None)
+    np.testing.assert_allclose([h["learning_rate"] for h in history], [1e-3, 1e-12])
+    assert (frozen_second - one_round).abs().max() < 1e-6
+    assert (moving_second - one_round).abs().max() > 1e-4
 
 
 def test_soft_targets():
@@ -226,6 +264,27 @@ def test_train_imitates_the_chosen_expert(tmp_path, capsys):
     assert "[dagger] expert: planner (LatticePlanner)" in capsys.readouterr().out
     saved = load_config("mafcoa", "obstacles-3", run / "config.yml", [])
     assert saved.imitation["expert"] == "planner"
+
+
+def test_train_passes_the_expert_kwargs(tmp_path, capsys):
+    def config(kwargs: str):
+        return load_config(
+            "mafcoa",
+            "obstacles-3",
+            None,
+            [
+                "n_timesteps=0",
+                *SMALL_RUN,
+                "imitation={expert: planner, iterations: 1, steps_per_iteration: 2, epochs: 1, "
+                f"expert_kwargs: {kwargs}}}",
+            ],
+        )
+
+    train(config("{agent_margin: 0.08, horizon: 3}"), log_root=tmp_path, progress_bar=False)
+    out = capsys.readouterr().out
+    assert "[dagger] expert: planner (LatticePlanner) {'agent_margin': 0.08, 'horizon': 3}" in out
+    with pytest.raises(ConfigError, match="imitation.expert_kwargs=.*agent_margin=-1"):
+        train(config("{agent_margin: -1}"), log_root=tmp_path, progress_bar=False)
 
 
 def test_shipping_the_warm_start_model_of_a_longer_run(tmp_path, monkeypatch):

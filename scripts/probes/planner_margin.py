@@ -1,0 +1,42 @@
+"""Probe: the planner's own success with a wider teammate clearance (``agent_margin``).
+
+python scripts/probes/planner_margin.py --agents 6 --obstacles 12 --margins 0.02 0.08
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from envs.planner import LatticePlanner
+from envs.scenarios import scenario_config
+from sb3_mafcoa.evaluation import evaluate
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agents", type=int, default=6)
+    parser.add_argument("--obstacles", type=int, default=12)
+    parser.add_argument("--episodes", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=5000)
+    parser.add_argument("--margins", type=float, nargs="+", default=[0.02, 0.08])
+    args = parser.parse_args()
+    scenario = f"obstacles-{args.agents}"
+    for margin in args.margins:
+        planner = LatticePlanner(
+            scenario_config(scenario, n_obstacles=args.obstacles), agent_margin=margin
+        )
+        summary, results = evaluate(
+            planner, scenario, args.episodes, args.seed, n_obstacles=args.obstacles
+        )
+        print(
+            f"agent_margin {margin}: success {summary.success_rate:.2f}, collisions/episode "
+            f"{summary.collisions:.2f} (with teammates "
+            f"{sum(r.collisions_agent for r in results)}, obstacles "
+            f"{sum(r.collisions_obstacle for r in results)}), {args.episodes} episodes from seed "
+            f"{args.seed}, {summary.wall_s:.0f}s",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
