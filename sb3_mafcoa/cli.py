@@ -136,14 +136,20 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
     return 0
 
 
+def _named(text: str, what: str, form: str) -> tuple[str, str]:
+    """``NAME=VALUE`` -> ``(NAME, VALUE)``; anything else is a :class:`ConfigError`."""
+    if "=" not in text:
+        raise ConfigError(f"{what} {text!r}: expected {form}")
+    name, value = text.split("=", 1)
+    return name, value
+
+
 def cmd_table(args: argparse.Namespace) -> int:
     from sb3_mafcoa.table import run_table
 
     models: dict[str, list[str]] = {}
     for text in args.model or []:
-        if "=" not in text:
-            raise ConfigError(f"--model {text!r}: expected name=path[,path...]")
-        name, paths = text.split("=", 1)
+        name, paths = _named(text, "--model", "name=path[,path...]")
         models[name] = [p for p in paths.split(",") if p]
     md, json_path = run_table(
         models,
@@ -164,9 +170,7 @@ def cmd_select(args: argparse.Namespace) -> int:
 
     candidates: dict[str, str] = {}
     for text in args.candidates:
-        if "=" not in text:
-            raise ConfigError(f"candidate {text!r}: expected name=path")
-        name, path = text.split("=", 1)
+        name, path = _named(text, "candidate", "name=path")
         if name in candidates:
             raise ConfigError(f"candidate name {name!r} given twice")
         candidates[name] = path

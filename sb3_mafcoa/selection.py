@@ -4,7 +4,7 @@ The Table 1 grid (``python -m sb3_mafcoa table``) is the test set: seeds 1000..1
 which candidate to ship by it would tune on the test set, so selection runs on its own seeds
 (7000.. by default) and refuses any range that overlaps the test seeds.
 
-The rule (sixth session, docs/experiments.md "Selection rule"): the mean success over 1, 6 and 12
+The rule (sixth session; docs/design-notes.md, "Choosing what to ship"): the mean success over 1, 6 and 12
 obstacles, 100 episodes each, ties broken by the 12-obstacle cell. The fifth session ranked by
 6 obstacles, then 1; it left out the 12-obstacle cell, where candidates differ most.
 """

@@ -1,5 +1,5 @@
 """Probe: how well a student fits the planner in *danger states*, and whether fitting them better
-on fresh data makes a better closed-loop policy (docs/experiments.md, sixth-session probes).
+on fresh rows carries over to new ones (docs/experiments.md, sixth-session probe P1).
 
 A danger state is an agent-step where the planner predicts a collision for some action
 (cost-to-go >= ``FLAG_COST``, as in ``python -m sb3_mafcoa diagnose``) and not for all of them.
