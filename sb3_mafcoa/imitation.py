@@ -30,6 +30,13 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import VecEnv
 
+from envs.formation.symmetry import (
+    N_SYMMETRIES,
+    check_layout,
+    transform_action_values,
+    transform_actions,
+    transform_observation,
+)
 from sb3_mafcoa.config import ConfigError
 
 IMITATION_DEFAULTS: dict[str, Any] = {
@@ -42,6 +49,7 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "soft_labels": 0.0,
     "regret_weight": 0.0,
     "final_learning_rate": None,
+    "augment_symmetries": False,
 }
 #: regrets (an action's cost-to-go above the best one's) are clipped here for ``regret_weight``:
 #: a predicted collision (+100) then weighs like one unit of detour, so the term cannot swamp the
@@ -70,6 +78,10 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ConfigError(f"imitation.{key}={value!r}: must be an integer >= 1")
+    if not isinstance(merged["augment_symmetries"], bool):
+        raise ConfigError(
+            f"imitation.augment_symmetries={merged['augment_symmetries']!r}: must be true or false"
+        )
     for key in ("learning_rate", "value_coef", "soft_labels", "regret_weight"):
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
@@ -167,6 +179,17 @@ def _imitation_terms(
     return distribution.distribution.logits, values.flatten(), predicted
 
 
+def _augmented(rows: dict[str, np.ndarray], g: np.ndarray) -> dict[str, np.ndarray]:
+    """Training rows seen through symmetry ``g[b]`` (observations, labels and per-action
+    targets and regrets together; returns are invariant)."""
+    out = transform_observation(rows, g)
+    out["labels"] = transform_actions(rows["labels"], g)
+    for key in ("targets", "regrets"):
+        if key in rows:
+            out[key] = transform_action_values(rows[key], g)
+    return out
+
+
 def _rollout(
     model: PPO,
     expert: Any,
@@ -221,6 +244,7 @@ def dagger_warm_start(
     soft_labels: float = 0.0,
     regret_weight: float = 0.0,
     final_learning_rate: float | None = None,
+    augment_symmetries: bool = False,
     verbose: bool = True,
     logger: Any = None,
 ) -> list[dict[str, float]]:
@@ -245,6 +269,10 @@ def dagger_warm_start(
     :param final_learning_rate: None keeps ``learning_rate`` in every round; a value decays the
         step size geometrically over the rounds, reaching it in the last one
         (:func:`round_learning_rates`).
+    :param augment_symmetries: show each team of a minibatch through a random one of the arena's
+        8 symmetries (:mod:`envs.formation.symmetry`): observations, labels, soft targets and
+        regrets are rotated or mirrored together, so every stored scene trains in 8 orientations
+        at no extra expert or env cost. Needs the formation env's observation layout.
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
     :return: one record per round: agent-steps so far, accuracy, losses, learner success.
@@ -255,6 +283,8 @@ def dagger_warm_start(
     n = int(env.observation_space["adjacency"].shape[0])
     rows = env.num_envs
     teams = rows // n
+    if augment_symmetries:
+        check_layout(env.observation_space)
     gamma = float(model.gamma)
     policy = model.policy
     optimizer = torch.optim.Adam(policy.parameters(), lr=learning_rate)
@@ -285,21 +315,26 @@ def dagger_warm_start(
             for s in range(0, len(pairs), per_batch):
                 chunk = pairs[s : s + per_batch]
                 idx = (chunk[:, None] * n + np.arange(n)[None]).ravel()
+                rows_np = {k: v[idx] for k, v in flat.items()}
+                if augment_symmetries:
+                    rows_np = _augmented(
+                        rows_np, np.repeat(np.random.randint(N_SYMMETRIES, size=len(chunk)), n)
+                    )
+                tensors = {k: torch.as_tensor(v, device=policy.device) for k, v in rows_np.items()}
                 batch = {
-                    k: torch.as_tensor(flat[k][idx], device=policy.device)
-                    for k in flat
+                    k: v
+                    for k, v in tensors.items()
                     if k not in ("labels", "targets", "regrets", "returns")
                 }
-                labels = torch.as_tensor(flat["labels"][idx], device=policy.device).long()
-                returns = torch.as_tensor(flat["returns"][idx], device=policy.device)
+                labels = tensors["labels"].long()
+                returns = tensors["returns"]
                 log_probs, values, predicted = _imitation_terms(policy, batch)
                 if soft_labels > 0:
-                    targets = torch.as_tensor(flat["targets"][idx], device=policy.device)
-                    imitation_loss = -(targets * log_probs).sum(dim=-1).mean()
+                    imitation_loss = -(tensors["targets"] * log_probs).sum(dim=-1).mean()
                 else:
                     imitation_loss = -log_probs.gather(1, labels[:, None]).mean()
                 if regret_weight > 0:
-                    regrets = torch.as_tensor(flat["regrets"][idx], device=policy.device)
+                    regrets = tensors["regrets"]
                     expected_regret = (log_probs.exp() * regrets).sum(dim=-1).mean()
                     imitation_loss = imitation_loss + regret_weight * expected_regret
                 value_loss = torch.nn.functional.mse_loss(values, returns)

@@ -10,6 +10,7 @@ import torch
 from stable_baselines3 import PPO
 
 from envs.controller import PotentialFieldController
+from envs.formation.symmetry import N_SYMMETRIES, transform_actions, transform_observation
 from envs.planner import LatticePlanner
 from envs.scenarios import scenario_config
 from sb3_mafcoa import MAFCOAPolicy, make_vec_env
@@ -198,6 +199,47 @@ def test_regret_weight_lowers_the_expected_regret():
         return float((probs * regrets).sum(-1).mean())
 
     assert expected_regret_after(50.0) < 0.8 * expected_regret_after(0.0)
+
+
+def test_augmentation_teaches_the_mirrored_scenes():
+    """Trained on scenes in one orientation, the augmented student fits the expert's labels of
+    the same held-out scenes seen through the symmetries better than the plain student."""
+    planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
+    held_out_env = make_vec_env("obstacles-3", n_envs=2, seed=123, n_obstacles=3)
+    start = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+    _, held_out, _ = _rollout(start, planner, held_out_env, held_out_env.reset(), 60, True)
+    held_out = {k: v.reshape(-1, *v.shape[2:]) for k, v in held_out.items()}
+    teams = len(held_out["labels"]) // 3
+    g = np.repeat(np.random.default_rng(0).integers(1, N_SYMMETRIES, size=teams), 3)
+    mirrored = transform_observation(held_out, g)
+    labels = torch.as_tensor(transform_actions(held_out["labels"], g))
+    obs = {
+        k: torch.as_tensor(v)
+        for k, v in mirrored.items()
+        if k not in ("labels", "rewards", "dones")
+    }
+
+    def mirrored_nll(augment: bool) -> float:
+        model = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+        model.policy.load_state_dict(start.policy.state_dict())
+        np.random.seed(0)
+        torch.manual_seed(0)
+        dagger_warm_start(
+            model,
+            planner,
+            1,
+            150,
+            epochs=10,
+            batch_size=96,
+            learning_rate=3e-3,
+            augment_symmetries=augment,
+            verbose=False,
+        )
+        with torch.no_grad():
+            return float(-model.policy.get_distribution(obs).log_prob(labels).mean())
+
+    with_augmentation, without = mirrored_nll(True), mirrored_nll(False)
+    assert with_augmentation < without - 0.05
 
 
 def test_soft_labels_teach_the_planner_costs():
