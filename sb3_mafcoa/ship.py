@@ -24,12 +24,25 @@ CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
 TEST_EPISODES, TEST_SEED = 10, 5000
 
 
+def portable(path: str | Path) -> str:
+    """``path`` relative to the working directory when it lies under it (a run started with
+    absolute paths still ships commands that work from any checkout), else unchanged."""
+    path = Path(path)
+    if path.is_absolute():
+        try:
+            return str(path.relative_to(Path.cwd()))
+        except ValueError:
+            pass
+    return str(path)
+
+
 def run_command(config: dict[str, Any]) -> str:
     """The ``train`` command line that reproduces a run from its ``config.yml``."""
     sets = []
     for key in ("seed", "n_timesteps", "n_envs", "init_from"):
         if config.get(key) is not None:
-            sets.append(f"--set {key}={config[key]}")
+            value = portable(config[key]) if key == "init_from" else config[key]
+            sets.append(f"--set {key}={value}")
     from sb3_mafcoa.config import PPO_DEFAULTS
 
     ppo = {k: v for k, v in (config.get("ppo") or {}).items() if PPO_DEFAULTS.get(k) != v}
@@ -63,7 +76,7 @@ def command_chain(config: dict[str, Any]) -> list[str]:
             break
         seen.add(found[0].resolve())
         config = yaml.safe_load((found[0] / "config.yml").read_text())
-        chain.insert(0, f"{run_command(config)} --run-dir {found[0]}")
+        chain.insert(0, f"{run_command(config)} --run-dir {portable(found[0])}")
     return chain
 
 
@@ -90,7 +103,7 @@ def ship(
     shutil.copyfile(source, CHECKPOINT_DIR / f"{name}.zip")
     entry = {
         "file": f"{name}.zip",
-        "from": str(source),
+        "from": portable(source),
         "command": run_command(config),
         # with init_from: the commands that made the starting checkpoint, then this one
         "commands": command_chain(config),

@@ -367,6 +367,13 @@ def test_shipping_the_warm_start_model_of_a_longer_run(tmp_path, monkeypatch):
     # the first stage writes to the folder the second stage's init_from reads
     assert entry2["commands"] == [f"{entry['command']} --run-dir {run}", entry2["command"]]
     assert f"init_from={run / 'imitation.zip'}" in entry2["command"]
+    # absolute paths under the working directory ship relative, so the chain runs from a checkout
+    monkeypatch.chdir(tmp_path)
+    relative = run.relative_to(tmp_path)
+    entry3 = ship_module.ship(run2, "imitation.zip", "mafcoa_formation-3", episodes=1)
+    assert entry3["commands"][0].endswith(f"--run-dir {relative}")
+    assert f"init_from={relative / 'imitation.zip'}" in entry3["command"]
+    assert entry3["from"] == str(run2.relative_to(tmp_path) / "imitation.zip")
 
 
 def test_zero_ppo_steps_only_with_a_warm_start(tmp_path):
