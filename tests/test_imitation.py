@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import numpy as np
 import pytest
@@ -162,37 +163,46 @@ def test_clipped_regrets():
     )
 
 
+def _planner_held_out(start: PPO, planner: LatticePlanner, steps: int, **data: bool) -> dict:
+    """``steps`` expert-led steps of a held-out obstacles-3 vec env (seed 123), rows flattened."""
+    env = make_vec_env("obstacles-3", n_envs=2, seed=123, n_obstacles=3)
+    _, held_out, _ = _rollout(start, planner, env, env.reset(), steps, True, **data)
+    return {k: v.reshape(-1, *v.shape[2:]) for k, v in held_out.items()}
+
+
+def _observations(rows: dict) -> dict[str, torch.Tensor]:
+    """The observation keys of flattened rollout rows, as tensors."""
+    extra = ("labels", "targets", "regrets", "rewards", "dones")
+    return {k: torch.as_tensor(v) for k, v in rows.items() if k not in extra}
+
+
+def _warm_started_copy(start: PPO, planner: LatticePlanner, **dagger: Any) -> PPO:
+    """A fresh small model with ``start``'s weights after one seeded DAgger round."""
+    model = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+    model.policy.load_state_dict(start.policy.state_dict())
+    np.random.seed(0)
+    torch.manual_seed(0)
+    dagger_warm_start(model, planner, iterations=1, verbose=False, **dagger)
+    return model
+
+
 def test_regret_weight_lowers_the_expected_regret():
     """Same data, same start: the run with the regret term puts less probability on costly
     actions of held-out states than the run without it."""
     planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
-    held_out_env = make_vec_env("obstacles-3", n_envs=2, seed=123, n_obstacles=3)
     start = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
-    _, held_out, _ = _rollout(
-        start, planner, held_out_env, held_out_env.reset(), 60, True, regrets=True
-    )
-    held_out = {k: v.reshape(-1, *v.shape[2:]) for k, v in held_out.items()}
-    regrets = torch.as_tensor(held_out.pop("regrets"))
-    obs = {
-        k: torch.as_tensor(v)
-        for k, v in held_out.items()
-        if k not in ("labels", "rewards", "dones")
-    }
+    held_out = _planner_held_out(start, planner, 60, regrets=True)
+    regrets = torch.as_tensor(held_out["regrets"])
+    obs = _observations(held_out)
 
     def expected_regret_after(weight: float) -> float:
-        model = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
-        model.policy.load_state_dict(start.policy.state_dict())
-        np.random.seed(0)
-        torch.manual_seed(0)
-        dagger_warm_start(
-            model,
+        model = _warm_started_copy(
+            start,
             planner,
-            1,
-            100,
+            steps_per_iteration=100,
             epochs=8,
             learning_rate=3e-3,
             regret_weight=weight,
-            verbose=False,
         )
         with torch.no_grad():
             probs = model.policy.get_distribution(obs).distribution.probs
@@ -205,35 +215,22 @@ def test_augmentation_teaches_the_mirrored_scenes():
     """Trained on scenes in one orientation, the augmented student fits the expert's labels of
     the same held-out scenes seen through the symmetries better than the plain student."""
     planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
-    held_out_env = make_vec_env("obstacles-3", n_envs=2, seed=123, n_obstacles=3)
     start = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
-    _, held_out, _ = _rollout(start, planner, held_out_env, held_out_env.reset(), 60, True)
-    held_out = {k: v.reshape(-1, *v.shape[2:]) for k, v in held_out.items()}
+    held_out = _planner_held_out(start, planner, 60)
     teams = len(held_out["labels"]) // 3
     g = np.repeat(np.random.default_rng(0).integers(1, N_SYMMETRIES, size=teams), 3)
-    mirrored = transform_observation(held_out, g)
+    obs = _observations(transform_observation(held_out, g))
     labels = torch.as_tensor(transform_actions(held_out["labels"], g))
-    obs = {
-        k: torch.as_tensor(v)
-        for k, v in mirrored.items()
-        if k not in ("labels", "rewards", "dones")
-    }
 
     def mirrored_nll(augment: bool) -> float:
-        model = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
-        model.policy.load_state_dict(start.policy.state_dict())
-        np.random.seed(0)
-        torch.manual_seed(0)
-        dagger_warm_start(
-            model,
+        model = _warm_started_copy(
+            start,
             planner,
-            1,
-            150,
+            steps_per_iteration=150,
             epochs=10,
             batch_size=96,
             learning_rate=3e-3,
             augment_symmetries=augment,
-            verbose=False,
         )
         with torch.no_grad():
             return float(-model.policy.get_distribution(obs).log_prob(labels).mean())

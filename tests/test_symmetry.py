@@ -9,7 +9,6 @@ import pytest
 from gymnasium import spaces
 
 from envs import formation_v0
-from envs.formation.geometry import CentrePath
 from envs.formation.symmetry import (
     ACTION_PERMUTATIONS,
     D4_MATRICES,
@@ -36,10 +35,8 @@ def _mirrored_env(env, g: int):
     twin = copy.deepcopy(env)
     for name in ("pos", "vel", "centre", "centre_vel", "obstacle_pos", "obstacle_vel", "vertices"):
         setattr(twin, name, getattr(env, name) @ m.T)
-    path = env.path
-    twin.path = CentrePath(m @ path.start, m @ path.control, m @ path.target)
-    twin.path.cumlen = path.cumlen  # the same curve, rotated: keep the arc lengths bit-exact
-    twin.path.points = path.points @ m.T
+    # the same curve, rotated: the deep copy keeps its arc lengths bit-exact
+    twin.path.points = env.path.points @ m.T
     history = env.action_history
     twin.action_history = np.where(history >= 0, ACTION_PERMUTATIONS[g][history], history)
     return twin
