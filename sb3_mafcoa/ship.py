@@ -65,8 +65,9 @@ def command_chain(config: dict[str, Any]) -> list[str]:
     """The ``train`` commands that made a run, earliest first: when ``init_from`` names a
     checkpoint of another run folder (``config.yml`` beside it or one level up), that run's
     chain comes first, with ``--run-dir`` set to that folder (as ``init_from`` spells it), so
-    the next command finds the checkpoint where it reads it. A checkpoint from elsewhere ends
-    the chain."""
+    the next command finds the checkpoint where it reads it. A shipped checkpoint
+    (``checkpoints/<name>.zip``) is replaced by the run folder it was shipped from, after the
+    commands of its manifest entry. A checkpoint from elsewhere ends the chain."""
     chain = [run_command(config)]
     seen: set[Path] = set()
     while config.get("init_from"):
@@ -77,7 +78,27 @@ def command_chain(config: dict[str, Any]) -> list[str]:
         seen.add(found[0].resolve())
         config = yaml.safe_load((found[0] / "config.yml").read_text())
         chain.insert(0, f"{run_command(config)} --run-dir {portable(found[0])}")
+    shipped = shipped_entry(config["init_from"]) if config.get("init_from") else None
+    if shipped is not None:
+        # the chain started from a shipped zip, which shipping a newer model may overwrite: rebuild
+        # it with the commands that made it, in the run folder it was shipped from
+        source = Path(portable(shipped["from"]))
+        earlier = list(shipped.get("commands") or [shipped["command"]])
+        earlier[-1] = f"{earlier[-1]} --run-dir {source.parent}"
+        rest = chain[0].removeprefix(run_command(config))  # its --run-dir, if any
+        chain[0] = run_command({**config, "init_from": str(source)}) + rest
+        chain = earlier + chain
     return chain
+
+
+def shipped_entry(checkpoint: str | Path) -> dict[str, Any] | None:
+    """The manifest entry of ``checkpoint`` when it is one of the shipped zips, else None."""
+    path = Path(checkpoint)
+    manifest_path = CHECKPOINT_DIR / "MANIFEST.json"
+    if path.resolve().parent != CHECKPOINT_DIR.resolve() or not manifest_path.is_file():
+        return None
+    entry = json.loads(manifest_path.read_text()).get(path.stem)
+    return entry if entry and entry.get("file") == path.name and entry.get("from") else None
 
 
 def ship(

@@ -366,11 +366,34 @@ def test_shipping_the_warm_start_model_of_a_longer_run(tmp_path, monkeypatch):
     assert f"init_from={run / 'imitation.zip'}" in entry2["command"]
     # absolute paths under the working directory ship relative, so the chain runs from a checkout
     monkeypatch.chdir(tmp_path)
-    relative = run.relative_to(tmp_path)
+    relative, relative2 = run.relative_to(tmp_path), run2.relative_to(tmp_path)
     entry3 = ship_module.ship(run2, "imitation.zip", "mafcoa_formation-3", episodes=1)
     assert entry3["commands"][0].endswith(f"--run-dir {relative}")
     assert f"init_from={relative / 'imitation.zip'}" in entry3["command"]
     assert entry3["from"] == str(run2.relative_to(tmp_path) / "imitation.zip")
+
+    # a run started from the shipped zip, shipped under the same name (which overwrites that zip):
+    # its chain rebuilds the zip in the folder it was shipped from, then starts from there
+    shipped_zip = tmp_path / "checkpoints" / "mafcoa_formation-3.zip"
+    stage3 = load_config(
+        "mafcoa",
+        "formation-3",
+        None,
+        [
+            "n_timesteps=0",
+            *SMALL_RUN,
+            f"init_from={shipped_zip}",
+            "imitation={iterations: 1, steps_per_iteration: 4, epochs: 1}",
+        ],
+    )
+    run3 = train(stage3, log_root=tmp_path / "logs3", progress_bar=False, verbose=False)
+    entry4 = ship_module.ship(run3, "imitation.zip", "mafcoa_formation-3", episodes=1)
+    rebuilt = [*entry3["commands"][:-1], f"{entry3['commands'][-1]} --run-dir {relative2}"]
+    assert entry4["commands"][:-1] == rebuilt
+    assert "init_from=checkpoints/mafcoa_formation-3.zip" in entry4["command"]  # as it ran
+    assert entry4["commands"][-1] == entry4["command"].replace(
+        "checkpoints/mafcoa_formation-3.zip", str(relative2 / "imitation.zip")
+    )
 
 
 def test_zero_ppo_steps_only_with_a_warm_start(tmp_path):

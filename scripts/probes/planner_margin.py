@@ -1,6 +1,9 @@
-"""Probe: the planner's own success with a wider teammate clearance (``agent_margin``).
+"""Probe: the planner's own success with wider clearances to teammates (``agent_margin``) and to
+obstacles (``obstacle_margin``); every pair of the two lists is run.
 
 python scripts/probes/planner_margin.py --agents 6 --obstacles 12 --margins 0.02 0.08
+python scripts/probes/planner_margin.py --agents 6 --obstacles 12 --margins 0.08 \
+    --obstacle-margins 0.03 0.06 0.1
 """
 
 from __future__ import annotations
@@ -19,23 +22,29 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--seed", type=int, default=5000)
     parser.add_argument("--margins", type=float, nargs="+", default=[0.02, 0.08])
+    parser.add_argument(
+        "--obstacle-margins", type=float, nargs="+", default=[0.03], help="(planner default 0.03)"
+    )
     args = parser.parse_args()
     scenario = f"obstacles-{args.agents}"
     for margin in args.margins:
-        planner = LatticePlanner(
-            scenario_config(scenario, n_obstacles=args.obstacles), agent_margin=margin
-        )
-        summary, results = evaluate(
-            planner, scenario, args.episodes, args.seed, n_obstacles=args.obstacles
-        )
-        print(
-            f"agent_margin {margin}: success {summary.success_rate:.2f}, collisions/episode "
-            f"{summary.collisions:.2f} (with teammates "
-            f"{sum(r.collisions_agent for r in results)}, obstacles "
-            f"{sum(r.collisions_obstacle for r in results)}), {args.episodes} episodes from seed "
-            f"{args.seed}, {summary.wall_s:.0f}s",
-            flush=True,
-        )
+        for obstacle_margin in args.obstacle_margins:
+            planner = LatticePlanner(
+                scenario_config(scenario, n_obstacles=args.obstacles),
+                agent_margin=margin,
+                obstacle_margin=obstacle_margin,
+            )
+            summary, results = evaluate(
+                planner, scenario, args.episodes, args.seed, n_obstacles=args.obstacles
+            )
+            print(
+                f"agent_margin {margin}, obstacle_margin {obstacle_margin}: success "
+                f"{summary.success_rate:.2f}, collisions/episode {summary.collisions:.2f} "
+                f"(with teammates {sum(r.collisions_agent for r in results)}, obstacles "
+                f"{sum(r.collisions_obstacle for r in results)}), {args.episodes} episodes from seed "
+                f"{args.seed}, {summary.wall_s:.0f}s",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":
