@@ -5,7 +5,7 @@
 
 Sections:
   env      formation_v0 agent-steps/s with random actions (N=3, 6; 0 and 12 obstacles), one env,
-           one process, beside mpe2 simple_formation_v1 (N=3, 6). Target: >= 2x mpe2 at N=6.
+           one process, beside mpe2 simple_formation_v2 (N=3, 6). Target: >= 2x mpe2 at N=6.
   gat      forward + backward of the 3-layer observation GAT (frame mode: one graph per agent row,
            one output row each) with sb3_mafcoa's layer beside a stack of plain PyG DenseGATConv.
   learn    PPO.learn() agent-steps/s of MAFC-OA vs SB3 MultiInputPolicy on the same vec env
@@ -63,10 +63,10 @@ def bench_formation(n: int, obstacles: int, seconds: float) -> float:
 
 def bench_mpe2(n: int, seconds: float) -> float | None:
     try:
-        from mpe2 import simple_formation_v1
+        from mpe2 import simple_formation_v2
     except ImportError:
         return None
-    return _random_episode_rate(simple_formation_v1.parallel_env(N=n, max_cycles=100), n, seconds)
+    return _random_episode_rate(simple_formation_v2.parallel_env(N=n, max_cycles=100), n, seconds)
 
 
 def section_env(seconds: float) -> None:
@@ -76,10 +76,10 @@ def section_env(seconds: float) -> None:
     for n in (3, 6):
         if ref[n] is None:
             print(
-                f"| mpe2 simple_formation_v1 | {n} | - | not installed (pip install .[bench]) | - |"
+                f"| mpe2 simple_formation_v2 | {n} | - | not installed (pip install .[bench]) | - |"
             )
         else:
-            print(f"| mpe2 simple_formation_v1 | {n} | 0 | {ref[n]:,.0f} | 1.00 |")
+            print(f"| mpe2 simple_formation_v2 | {n} | 0 | {ref[n]:,.0f} | 1.00 |")
         for k in (0, 12):
             rate = bench_formation(n, k, seconds)
             ratio = f"{rate / ref[n]:.2f}" if ref[n] else "-"

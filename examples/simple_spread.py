@@ -1,4 +1,4 @@
-"""MAFC-OA on a PettingZoo env it was not written for: mpe2 simple_spread_v3 (N=3), wrapped by
+"""MAFC-OA on a PettingZoo env it was not written for: mpe2 simple_spread_v4 (N=3), wrapped by
 ``envs.wrappers.team_graph_v0``, against SB3's MlpPolicy on the plain SuperSuit vec env.
 
     python examples/simple_spread.py --timesteps 300000 --seed 0 --episodes 100 --out docs/simple_spread.json
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from mpe2 import simple_spread_v3
+from mpe2 import simple_spread_v4
 from stable_baselines3 import PPO
 
 from envs.wrappers import team_graph_v0
@@ -25,7 +25,7 @@ from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer, make_vec_env
 
 
 def plain_env(N: int = 3, max_cycles: int = 25):
-    return simple_spread_v3.parallel_env(N=N, max_cycles=max_cycles)
+    return simple_spread_v4.parallel_env(N=N, max_cycles=max_cycles)
 
 
 def wrapped_env(N: int = 3, max_cycles: int = 25):

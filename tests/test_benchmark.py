@@ -16,7 +16,7 @@ def test_benchmark_env_and_latency_sections_print_tables():
         check=True,
     ).stdout
     assert "| formation_v0 | 6 | 12 |" in out
-    assert "| mpe2 simple_formation_v1 | 6 |" in out
+    assert "| mpe2 simple_formation_v2 | 6 |" in out
     assert "| 3 | MAFC-OA |" in out
 
 

@@ -1,9 +1,9 @@
-"""team_graph_v0 on mpe2 simple_spread_v3: API, adjacency from positions, vec env, bad input."""
+"""team_graph_v0 on mpe2 simple_spread_v4: API, adjacency from positions, vec env, bad input."""
 
 import numpy as np
 import pytest
 from gymnasium import spaces
-from mpe2 import simple_spread_v3
+from mpe2 import simple_spread_v4
 from pettingzoo.test import parallel_api_test
 from stable_baselines3 import PPO
 
@@ -13,7 +13,7 @@ from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer, make_vec_env
 
 
 def wrapped(**kw):
-    return team_graph_v0(simple_spread_v3.parallel_env(N=3, max_cycles=25), **kw)
+    return team_graph_v0(simple_spread_v4.parallel_env(N=3, max_cycles=25), **kw)
 
 
 def test_parallel_api():
@@ -69,7 +69,7 @@ def test_make_vec_env_accepts_wrapped_factory_and_ppo_runs():
 
 def test_continuous_actions_rejected():
     with pytest.raises(ValueError, match="Discrete"):
-        team_graph_v0(simple_spread_v3.parallel_env(N=3, continuous_actions=True))
+        team_graph_v0(simple_spread_v4.parallel_env(N=3, continuous_actions=True))
 
 
 def test_bad_action_rejected():

@@ -1,8 +1,8 @@
 """Give any PettingZoo ``ParallelEnv`` the team-graph observation MAFC-OA reads.
 
->>> from mpe2 import simple_spread_v3
+>>> from mpe2 import simple_spread_v4
 >>> from envs.wrappers import team_graph_v0
->>> env = team_graph_v0(simple_spread_v3.parallel_env(N=3))   # positions read from the MPE world
+>>> env = team_graph_v0(simple_spread_v4.parallel_env(N=3))   # positions read from the MPE world
 """
 
 from __future__ import annotations
