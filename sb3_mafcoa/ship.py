@@ -68,7 +68,7 @@ def command_chain(config: dict[str, Any]) -> list[str]:
     the next command finds the checkpoint where it reads it. A shipped checkpoint
     (``checkpoints/<name>.zip``) is replaced by the run folder it was shipped from, after the
     commands of its manifest entry. A checkpoint from elsewhere ends the chain."""
-    chain = [run_command(config)]
+    stages = [(config, "")]  # (config, suffix) per train command, earliest first
     seen: set[Path] = set()
     while config.get("init_from"):
         given = Path(config["init_from"]).parent
@@ -77,7 +77,8 @@ def command_chain(config: dict[str, Any]) -> list[str]:
             break
         seen.add(found[0].resolve())
         config = yaml.safe_load((found[0] / "config.yml").read_text())
-        chain.insert(0, f"{run_command(config)} --run-dir {portable(found[0])}")
+        stages.insert(0, (config, f" --run-dir {portable(found[0])}"))
+    earlier: list[str] = []
     shipped = shipped_entry(config["init_from"]) if config.get("init_from") else None
     if shipped is not None:
         # the chain started from a shipped zip, which shipping a newer model may overwrite: rebuild
@@ -85,10 +86,8 @@ def command_chain(config: dict[str, Any]) -> list[str]:
         source = Path(portable(shipped["from"]))
         earlier = list(shipped.get("commands") or [shipped["command"]])
         earlier[-1] = f"{earlier[-1]} --run-dir {source.parent}"
-        rest = chain[0].removeprefix(run_command(config))  # its --run-dir, if any
-        chain[0] = run_command({**config, "init_from": str(source)}) + rest
-        chain = earlier + chain
-    return chain
+        stages[0] = ({**config, "init_from": str(source)}, stages[0][1])
+    return earlier + [run_command(stage) + suffix for stage, suffix in stages]
 
 
 def shipped_entry(checkpoint: str | Path) -> dict[str, Any] | None:

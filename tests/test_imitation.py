@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -326,6 +327,22 @@ def test_train_passes_the_expert_kwargs(tmp_path, capsys):
         train(config("{agent_margin: -1}"), log_root=tmp_path, progress_bar=False)
 
 
+def _next_stage(init_from: Path, log_root: Path) -> Path:
+    """A one-round warm-start stage of formation-3 started from ``init_from``; its run folder."""
+    config = load_config(
+        "mafcoa",
+        "formation-3",
+        None,
+        [
+            "n_timesteps=0",
+            *SMALL_RUN,
+            f"init_from={init_from}",
+            "imitation={iterations: 1, steps_per_iteration: 4, epochs: 1}",
+        ],
+    )
+    return train(config, log_root=log_root, progress_bar=False, verbose=False)
+
+
 def test_shipping_the_warm_start_model_of_a_longer_run(tmp_path, monkeypatch):
     import sb3_mafcoa.ship as ship_module
 
@@ -348,18 +365,7 @@ def test_shipping_the_warm_start_model_of_a_longer_run(tmp_path, monkeypatch):
     assert entry["commands"] == [entry["command"]]
 
     # a second stage started from the first run's warm-start model records both commands
-    stage2 = load_config(
-        "mafcoa",
-        "formation-3",
-        None,
-        [
-            "n_timesteps=0",
-            *SMALL_RUN,
-            f"init_from={run / 'imitation.zip'}",
-            "imitation={iterations: 1, steps_per_iteration: 4, epochs: 1}",
-        ],
-    )
-    run2 = train(stage2, log_root=tmp_path / "logs", progress_bar=False, verbose=False)
+    run2 = _next_stage(run / "imitation.zip", tmp_path / "logs")
     entry2 = ship_module.ship(run2, "imitation.zip", "mafcoa_formation-3", episodes=1)
     # the first stage writes to the folder the second stage's init_from reads
     assert entry2["commands"] == [f"{entry['command']} --run-dir {run}", entry2["command"]]
@@ -375,18 +381,7 @@ def test_shipping_the_warm_start_model_of_a_longer_run(tmp_path, monkeypatch):
     # a run started from the shipped zip, shipped under the same name (which overwrites that zip):
     # its chain rebuilds the zip in the folder it was shipped from, then starts from there
     shipped_zip = tmp_path / "checkpoints" / "mafcoa_formation-3.zip"
-    stage3 = load_config(
-        "mafcoa",
-        "formation-3",
-        None,
-        [
-            "n_timesteps=0",
-            *SMALL_RUN,
-            f"init_from={shipped_zip}",
-            "imitation={iterations: 1, steps_per_iteration: 4, epochs: 1}",
-        ],
-    )
-    run3 = train(stage3, log_root=tmp_path / "logs3", progress_bar=False, verbose=False)
+    run3 = _next_stage(shipped_zip, tmp_path / "logs3")
     entry4 = ship_module.ship(run3, "imitation.zip", "mafcoa_formation-3", episodes=1)
     rebuilt = [*entry3["commands"][:-1], f"{entry3['commands'][-1]} --run-dir {relative2}"]
     assert entry4["commands"][:-1] == rebuilt

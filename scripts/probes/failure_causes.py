@@ -14,6 +14,7 @@ from pathlib import Path
 
 from sb3_mafcoa.evaluation import EpisodeResult, evaluate
 from sb3_mafcoa.model_io import load_model
+from sb3_mafcoa.selection import check_selection_seeds
 
 CAUSES = ("agent collision", "obstacle collision", "both", "no collision (not formed)")
 
@@ -44,8 +45,10 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--out", help="write the table as OUT.md and OUT.json")
     args = parser.parse_args()
-    if args.seed < 1100 and args.seed + args.episodes > 1000:
-        parser.error("--seed overlaps the Table 1 test seeds 1000..1099")
+    try:
+        check_selection_seeds(args.seed, args.episodes)
+    except ValueError as exc:
+        parser.error(str(exc))
     rows = []
     for spec in args.models:
         name, _, path = spec.partition("=")
