@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import inspect
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -247,6 +248,7 @@ def dagger_warm_start(
     augment_symmetries: bool = False,
     verbose: bool = True,
     logger: Any = None,
+    on_round_end: Callable[[list[dict[str, float]]], None] | None = None,
 ) -> list[dict[str, float]]:
     """Train ``model.policy`` to imitate ``expert`` on ``model``'s own vec env (DAgger).
 
@@ -275,6 +277,9 @@ def dagger_warm_start(
         at no extra expert or env cost. Needs the formation env's observation layout.
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
+    :param on_round_end: called with the records so far after each round, e.g. to checkpoint
+        the policy (:func:`sb3_mafcoa.training.warm_start` does), so a stopped run keeps its
+        last finished round.
     :return: one record per round: agent-steps so far, accuracy, losses, learner success.
     """
     env = model.get_env()
@@ -375,4 +380,6 @@ def dagger_warm_start(
                 f"({record['episodes']} episodes), {record['wall_s']:.0f}s",
                 flush=True,
             )
+        if on_round_end is not None:
+            on_round_end(history)
     return history

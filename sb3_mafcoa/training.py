@@ -24,6 +24,9 @@ from sb3_mafcoa.evaluation import evaluate, write_summaries
 from sb3_mafcoa.model_io import atomic_save
 from sb3_mafcoa.vec_env import make_vec_env
 
+IMITATION_LAST = Path("checkpoints") / "imitation_last.zip"
+"""Where a run keeps its DAgger policy after each finished round (relative to the run folder)."""
+
 
 def new_run_dir(log_root: str | Path, algo: str, scenario: str) -> Path:
     """``<log_root>/<algo>/<scenario>_<k>`` with k one more than the highest existing."""
@@ -113,6 +116,15 @@ def train(
         config.save(run_dir / "config.yml")
         last = run_dir / "checkpoints" / "last.zip"
         if not last.is_file():
+            partial = run_dir / IMITATION_LAST
+            if partial.is_file() and not (run_dir / "imitation.zip").is_file():
+                rounds = len(json.loads((run_dir / "imitation.json").read_text()))
+                raise ConfigError(
+                    f"{run_dir} stopped during its DAgger warm start, after {rounds} of "
+                    f"{config.imitation['iterations']} rounds; a warm start cannot be resumed "
+                    f"(its dataset is not saved). Start a new run with "
+                    f"--set init_from={partial} and the remaining rounds."
+                )
             raise ConfigError(f"{run_dir} has no checkpoints/last.zip to resume from")
     else:
         run_dir = run_dir or new_run_dir(log_root, config.algo, config.scenario)
@@ -219,7 +231,12 @@ def train(
 
 def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) -> None:
     """DAgger from ``config.imitation["expert"]`` (the classical controller unless set); writes
-    ``imitation.json`` and the warm-started policy as ``imitation.zip``."""
+    ``imitation.json`` and the warm-started policy as ``imitation.zip``.
+
+    After every round the policy so far goes to ``checkpoints/imitation_last.zip`` and the
+    records so far to ``imitation.json``, both atomically, so a stopped warm start keeps its
+    last finished round. It cannot be resumed in place (the rounds' dataset and the env state
+    are not saved); a new run with ``init_from`` that checkpoint continues from its weights."""
     from envs.experts import make_expert
     from envs.scenarios import scenario_config
     from sb3_mafcoa.imitation import DEFAULT_EXPERT, dagger_warm_start
@@ -237,9 +254,37 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
         extra = f" {expert_kwargs}" if expert_kwargs else ""
         print(f"[dagger] expert: {name} ({type(expert).__name__}){extra}", flush=True)
     imitation_log = configure(str(run_dir / "imitation"), ["csv"])
-    history = dagger_warm_start(model, expert, **settings, verbose=verbose, logger=imitation_log)
-    (run_dir / "imitation.json").write_text(json.dumps(history, indent=2))
+    last_round = run_dir / IMITATION_LAST
+    done: list[dict[str, float]] = []
+
+    def checkpoint(history: list[dict[str, float]]) -> None:
+        atomic_save(model, last_round)
+        _atomic_write_json(history, run_dir / "imitation.json")
+        done[:] = history
+
+    try:
+        dagger_warm_start(
+            model,
+            expert,
+            **settings,
+            verbose=verbose,
+            logger=imitation_log,
+            on_round_end=checkpoint,
+        )
+    except KeyboardInterrupt:
+        if verbose:
+            kept = (
+                f"round {len(done)}'s policy is {last_round}" if done else "no round had finished"
+            )
+            print(f"\n[dagger] interrupted; {kept}", flush=True)
+        raise
     atomic_save(model, run_dir / "imitation.zip")
+
+
+def _atomic_write_json(obj: Any, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2))
+    tmp.replace(path)
 
 
 def _imitation_totals(run_dir: Path) -> dict[str, Any]:

@@ -289,6 +289,39 @@ def test_train_with_imitation_writes_its_record(tmp_path):
     assert info["agent_steps"] >= 96
 
 
+def test_a_stopped_warm_start_keeps_its_last_round(tmp_path, monkeypatch, capsys):
+    import sb3_mafcoa.imitation as imitation_module
+
+    def config(iterations: int):
+        settings = f"imitation={{iterations: {iterations}, steps_per_iteration: 8, epochs: 1}}"
+        return load_config("mafcoa", "formation-3", None, ["n_timesteps=0", *SMALL_RUN, settings])
+
+    one_round = train(config(1), log_root=tmp_path / "one", progress_bar=False, verbose=False)
+    real_rollout, calls = imitation_module._rollout, []
+
+    def stop_in_round_two(*args: Any, **kwargs: Any):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_rollout(*args, **kwargs)
+
+    monkeypatch.setattr(imitation_module, "_rollout", stop_in_round_two)
+    with pytest.raises(KeyboardInterrupt):
+        train(config(3), log_root=tmp_path / "stopped", progress_bar=False, verbose=True)
+    run = tmp_path / "stopped" / "mafcoa" / "formation-3_1"
+    last = run / "checkpoints" / "imitation_last.zip"
+    assert f"interrupted; round 1's policy is {last}" in capsys.readouterr().out
+    assert not (run / "imitation.zip").exists()
+    assert len(json.loads((run / "imitation.json").read_text())) == 1
+    # the kept policy is round 1's: the same weights as a finished one-round run with the seed
+    kept = PPO.load(last, device="cpu").policy.state_dict()
+    finished = PPO.load(one_round / "imitation.zip", device="cpu").policy.state_dict()
+    assert kept.keys() == finished.keys()
+    assert all(torch.equal(kept[k], finished[k]) for k in kept)
+    with pytest.raises(ConfigError, match=r"after 1 of 3 rounds.*init_from=.*imitation_last.zip"):
+        train(config(3), log_root=tmp_path / "stopped", resume=True, progress_bar=False)
+
+
 def test_train_imitates_the_chosen_expert(tmp_path, capsys):
     config = load_config(
         "mafcoa",
