@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import zipfile
 from pathlib import Path
@@ -32,6 +33,16 @@ def atomic_pickle(obj: Any, path: str | Path) -> Path:
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     obj.save(str(tmp))
+    os.replace(tmp, path)
+    return path
+
+
+def atomic_write_json(obj: Any, path: str | Path) -> Path:
+    """``json.dump`` through a temporary file and a rename (a stopped run never leaves half a
+    record)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True))
     os.replace(tmp, path)
     return path
 

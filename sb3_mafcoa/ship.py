@@ -18,7 +18,7 @@ from typing import Any
 import yaml
 
 from sb3_mafcoa.evaluation import evaluate
-from sb3_mafcoa.model_io import load_model
+from sb3_mafcoa.model_io import atomic_write_json, load_model
 
 CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
 TEST_EPISODES, TEST_SEED = 10, 5000
@@ -61,25 +61,51 @@ def run_command(config: dict[str, Any]) -> str:
     )
 
 
-def command_chain(config: dict[str, Any]) -> list[str]:
+INIT_FROM_RECORD = "init_from.json"
+"""Written into a run folder whose ``init_from`` is a shipped zip: that zip's manifest entry as
+it was when the run started, since shipping a newer model under the same name replaces both."""
+
+
+def command_chain(config: dict[str, Any], run_dir: str | Path | None = None) -> list[str]:
     """The ``train`` commands that made a run, earliest first: when ``init_from`` names a
     checkpoint of another run folder (``config.yml`` beside it or one level up), that run's
     chain comes first, with ``--run-dir`` set to that folder (as ``init_from`` spells it), so
     the next command finds the checkpoint where it reads it. A shipped checkpoint
     (``checkpoints/<name>.zip``) is replaced by the run folder it was shipped from, after the
-    commands of its manifest entry. A checkpoint from elsewhere ends the chain."""
+    commands of its manifest entry: the entry the run recorded when it started
+    (:data:`INIT_FROM_RECORD`), else the current one. A checkpoint from elsewhere ends the chain.
+
+    :param config: the run's ``config.yml`` as a dict.
+    :param run_dir: the run's folder (to read its :data:`INIT_FROM_RECORD`).
+    :raises ValueError: the current manifest entry was shipped from this very chain, so the
+        checkpoint the chain started from was replaced and, with no record, is unknown.
+    """
     stages = [(config, "")]  # (config, suffix) per train command, earliest first
-    seen: set[Path] = set()
+    folder = Path(run_dir).resolve() if run_dir is not None else None  # the earliest stage's
+    seen: set[Path] = {folder} if folder is not None else set()
     while config.get("init_from"):
         given = Path(config["init_from"]).parent
         found = [d for d in (given, given.parent) if (d / "config.yml").is_file()]
         if not found or found[0].resolve() in seen:
             break
-        seen.add(found[0].resolve())
+        folder = found[0].resolve()
+        seen.add(folder)
         config = yaml.safe_load((found[0] / "config.yml").read_text())
         stages.insert(0, (config, f" --run-dir {portable(found[0])}"))
     earlier: list[str] = []
-    shipped = shipped_entry(config["init_from"]) if config.get("init_from") else None
+    shipped = None
+    if config.get("init_from"):
+        record = folder / INIT_FROM_RECORD if folder is not None else None
+        if record is not None and record.is_file():
+            shipped = json.loads(record.read_text())
+        else:
+            shipped = shipped_entry(config["init_from"])
+            if shipped is not None and Path(portable(shipped["from"])).parent.resolve() in seen:
+                raise ValueError(
+                    f"{config['init_from']} now holds a model of this run's own chain "
+                    f"({shipped['from']}): the checkpoint the chain started from was replaced, "
+                    f"and {folder} has no {INIT_FROM_RECORD} naming it"
+                )
     if shipped is not None:
         # the chain started from a shipped zip, which shipping a newer model may overwrite: rebuild
         # it with the commands that made it, in the run folder it was shipped from
@@ -88,6 +114,14 @@ def command_chain(config: dict[str, Any]) -> list[str]:
         earlier[-1] = f"{earlier[-1]} --run-dir {source.parent}"
         stages[0] = ({**config, "init_from": str(source)}, stages[0][1])
     return earlier + [run_command(stage) + suffix for stage, suffix in stages]
+
+
+def record_init_from(run_dir: Path, init_from: str | Path | None) -> Path | None:
+    """Write :data:`INIT_FROM_RECORD` into ``run_dir`` when ``init_from`` is a shipped zip."""
+    entry = shipped_entry(init_from) if init_from else None
+    if entry is None:
+        return None
+    return atomic_write_json(entry, run_dir / INIT_FROM_RECORD)
 
 
 def shipped_entry(checkpoint: str | Path) -> dict[str, Any] | None:
@@ -126,7 +160,7 @@ def ship(
         "from": portable(source),
         "command": run_command(config),
         # with init_from: the commands that made the starting checkpoint, then this one
-        "commands": command_chain(config),
+        "commands": command_chain(config, run_dir),
         "agent_steps": int(policy.num_timesteps),
         # PPO wall time of the run; none of it went into a warm-start model (imitation.zip)
         "train_wall_s": info.get("train_wall_s") if policy.num_timesteps else 0.0,
@@ -145,5 +179,5 @@ def ship(
     manifest_path = CHECKPOINT_DIR / "MANIFEST.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
     manifest[name] = entry
-    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True))
+    atomic_write_json(manifest, manifest_path)
     return entry

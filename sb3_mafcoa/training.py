@@ -21,7 +21,8 @@ from sb3_mafcoa.buffers import TeamRolloutBuffer
 from sb3_mafcoa.callbacks import CheckpointSaver, IndicatorCallback, PeriodicEvalCallback
 from sb3_mafcoa.config import ConfigError, TrainConfig
 from sb3_mafcoa.evaluation import evaluate, write_summaries
-from sb3_mafcoa.model_io import atomic_save
+from sb3_mafcoa.model_io import atomic_save, atomic_write_json
+from sb3_mafcoa.ship import record_init_from
 from sb3_mafcoa.vec_env import make_vec_env
 
 IMITATION_LAST = Path("checkpoints") / "imitation_last.zip"
@@ -145,6 +146,7 @@ def train(
         model = build_model(config, env)
         if config.init_from:
             init_weights(model, config.init_from)
+            record_init_from(run_dir, config.init_from)  # which shipped model, if one
     model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
     if config.imitation is not None and not resume:
         warm_start(model, config, run_dir, verbose)
@@ -259,7 +261,7 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
 
     def checkpoint(history: list[dict[str, float]]) -> None:
         atomic_save(model, last_round)
-        _atomic_write_json(history, run_dir / "imitation.json")
+        atomic_write_json(history, run_dir / "imitation.json")
         done[:] = history
 
     try:
@@ -279,12 +281,6 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
             print(f"\n[dagger] interrupted; {kept}", flush=True)
         raise
     atomic_save(model, run_dir / "imitation.zip")
-
-
-def _atomic_write_json(obj: Any, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2))
-    tmp.replace(path)
 
 
 def _imitation_totals(run_dir: Path) -> dict[str, Any]:

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+import yaml
 from stable_baselines3 import PPO
 
 from envs.controller import PotentialFieldController
@@ -422,6 +423,20 @@ def test_shipping_the_warm_start_model_of_a_longer_run(tmp_path, monkeypatch):
     assert entry4["commands"][-1] == entry4["command"].replace(
         "checkpoints/mafcoa_formation-3.zip", str(relative2 / "imitation.zip")
     )
+    # run3 recorded which shipped model it started from, so a run after run3 still finds
+    # entry3's chain although the manifest now holds run3's own entry
+    assert json.loads((run3 / "init_from.json").read_text()) == entry3
+    run4 = _next_stage(run3 / "imitation.zip", tmp_path / "logs4")
+    entry5 = ship_module.ship(run4, "imitation.zip", "mafcoa_formation-3", episodes=1)
+    relative3 = run3.relative_to(tmp_path)
+    assert entry5["commands"][:-1] == [
+        *entry4["commands"][:-1],
+        f"{entry4['commands'][-1]} --run-dir {relative3}",
+    ]
+    # without that record, the current entry (run4's, shipped from this chain) cannot be it
+    (run3 / "init_from.json").unlink()
+    with pytest.raises(ValueError, match="replaced, and .* has no init_from.json"):
+        ship_module.command_chain(yaml.safe_load((run4 / "config.yml").read_text()), run4)
 
 
 def test_zero_ppo_steps_only_with_a_warm_start(tmp_path):
