@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,34 +18,37 @@ class CheckpointError(ValueError):
     """A checkpoint is missing, corrupt or made for another env."""
 
 
-def atomic_save(model: PPO, path: str | Path) -> Path:
-    """``model.save`` to a temporary file beside ``path``, then rename: a crash or Ctrl-C never
-    leaves a half-written zip in place of the last good one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.zip")
-    model.save(tmp)
+def _replace_atomically(path: Path, tmp: Path, write: Callable[[Path], object]) -> Path:
+    """``write(tmp)`` beside ``path``, then rename it over ``path``: a crash or Ctrl-C never
+    leaves a half-written file in place of the last good one."""
+    write(tmp)
     os.replace(tmp, path)
     return path
+
+
+def atomic_save(model: PPO, path: str | Path) -> Path:
+    """``model.save`` through a temporary zip and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # the temporary name ends in .zip, or SB3 would append one
+    return _replace_atomically(path, path.with_name(f".{path.stem}.tmp.zip"), model.save)
 
 
 def atomic_pickle(obj: Any, path: str | Path) -> Path:
     """``obj.save(path)`` (e.g. VecNormalize) through a temporary file and a rename."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    obj.save(str(tmp))
-    os.replace(tmp, path)
-    return path
+    return _replace_atomically(
+        path, path.with_name(f".{path.name}.tmp"), lambda t: obj.save(str(t))
+    )
 
 
 def atomic_write_json(obj: Any, path: str | Path) -> Path:
-    """``json.dump`` through a temporary file and a rename (a stopped run never leaves half a
-    record)."""
+    """``json.dumps(obj)`` through a temporary file and a rename."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True))
-    os.replace(tmp, path)
-    return path
+    text = json.dumps(obj, indent=2, sort_keys=True)
+    return _replace_atomically(
+        path, path.with_name(f".{path.name}.tmp"), lambda t: t.write_text(text)
+    )
 
 
 def checkpoint_spaces(path: str | Path) -> tuple[spaces.Space, spaces.Space]:

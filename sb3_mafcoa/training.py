@@ -119,9 +119,9 @@ def train(
         if not last.is_file():
             partial = run_dir / IMITATION_LAST
             if partial.is_file() and not (run_dir / "imitation.zip").is_file():
-                rounds = len(json.loads((run_dir / "imitation.json").read_text()))
                 raise ConfigError(
-                    f"{run_dir} stopped during its DAgger warm start, after {rounds} of "
+                    f"{run_dir} stopped during its DAgger warm start, after "
+                    f"{_finished_rounds(run_dir)} of "
                     f"{config.imitation['iterations']} rounds; a warm start cannot be resumed "
                     f"(its dataset is not saved). Start a new run with "
                     f"--set init_from={partial} and the remaining rounds."
@@ -257,12 +257,10 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
         print(f"[dagger] expert: {name} ({type(expert).__name__}){extra}", flush=True)
     imitation_log = configure(str(run_dir / "imitation"), ["csv"])
     last_round = run_dir / IMITATION_LAST
-    done: list[dict[str, float]] = []
 
     def checkpoint(history: list[dict[str, float]]) -> None:
         atomic_save(model, last_round)
         atomic_write_json(history, run_dir / "imitation.json")
-        done[:] = history
 
     try:
         dagger_warm_start(
@@ -275,12 +273,17 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
         )
     except KeyboardInterrupt:
         if verbose:
-            kept = (
-                f"round {len(done)}'s policy is {last_round}" if done else "no round had finished"
-            )
+            rounds = _finished_rounds(run_dir)
+            kept = f"round {rounds}'s policy is {last_round}" if rounds else "no round had finished"
             print(f"\n[dagger] interrupted; {kept}", flush=True)
         raise
     atomic_save(model, run_dir / "imitation.zip")
+
+
+def _finished_rounds(run_dir: Path) -> int:
+    """DAgger rounds recorded in ``imitation.json`` (written after each round), 0 if none."""
+    path = run_dir / "imitation.json"
+    return len(json.loads(path.read_text())) if path.is_file() else 0
 
 
 def _imitation_totals(run_dir: Path) -> dict[str, Any]:
