@@ -26,6 +26,8 @@ from sb3_mafcoa.ship import record_init_from
 from sb3_mafcoa.vec_env import make_vec_env
 
 IMITATION_LAST = Path("checkpoints") / "imitation_last.zip"
+#: every DAgger round's policy, ``{round}`` counting from 1 (for weight averages and comparisons)
+IMITATION_ROUND = "checkpoints/imitation_round_{round}.zip"
 """Where a run keeps its DAgger policy after each finished round (relative to the run folder)."""
 
 
@@ -235,9 +237,10 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
     """DAgger from ``config.imitation["expert"]`` (the classical controller unless set); writes
     ``imitation.json`` and the warm-started policy as ``imitation.zip``.
 
-    After every round the policy so far goes to ``checkpoints/imitation_last.zip`` and the
-    records so far to ``imitation.json``, both atomically, so a stopped warm start keeps its
-    last finished round. It cannot be resumed in place (the rounds' dataset and the env state
+    After every round the policy so far goes to ``checkpoints/imitation_last.zip`` and to
+    ``checkpoints/imitation_round_<k>.zip`` (k = 1, 2, ...), and the records so far to
+    ``imitation.json``, all atomically, so a stopped warm start keeps its last finished round and
+    every round's policy stays available for comparison or averaging. It cannot be resumed in place (the rounds' dataset and the env state
     are not saved); a new run with ``init_from`` that checkpoint continues from its weights."""
     from envs.experts import make_expert
     from envs.scenarios import scenario_config
@@ -259,6 +262,7 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
     last_round = run_dir / IMITATION_LAST
 
     def checkpoint(history: list[dict[str, float]]) -> None:
+        atomic_save(model, run_dir / IMITATION_ROUND.format(round=len(history)))
         atomic_save(model, last_round)
         atomic_write_json(history, run_dir / "imitation.json")
 

@@ -319,6 +319,10 @@ def test_a_stopped_warm_start_keeps_its_last_round(tmp_path, monkeypatch, capsys
     finished = PPO.load(one_round / "imitation.zip", device="cpu").policy.state_dict()
     assert kept.keys() == finished.keys()
     assert all(torch.equal(kept[k], finished[k]) for k in kept)
+    rounds = sorted(p.name for p in (run / "checkpoints").glob("imitation_round_*.zip"))
+    assert rounds == ["imitation_round_1.zip"]
+    round_one = PPO.load(run / "checkpoints" / rounds[0], device="cpu").policy.state_dict()
+    assert all(torch.equal(round_one[k], finished[k]) for k in kept)
     with pytest.raises(ConfigError, match=r"after 1 of 3 rounds.*init_from=.*imitation_last.zip"):
         train(config(3), log_root=tmp_path / "stopped", resume=True, progress_bar=False)
 
