@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import torch
 from stable_baselines3 import PPO
 
 from sb3_mafcoa.model_io import atomic_save
