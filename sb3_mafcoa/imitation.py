@@ -51,6 +51,7 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "regret_weight": 0.0,
     "final_learning_rate": None,
     "augment_symmetries": False,
+    "weight_decay": 0.0,
 }
 #: regrets (an action's cost-to-go above the best one's) are clipped here for ``regret_weight``:
 #: a predicted collision (+100) then weighs like one unit of detour, so the term cannot swamp the
@@ -83,7 +84,7 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
         raise ConfigError(
             f"imitation.augment_symmetries={merged['augment_symmetries']!r}: must be true or false"
         )
-    for key in ("learning_rate", "value_coef", "soft_labels", "regret_weight"):
+    for key in ("learning_rate", "value_coef", "soft_labels", "regret_weight", "weight_decay"):
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
             raise ConfigError(f"imitation.{key}={value!r}: must be a number >= 0")
@@ -246,6 +247,7 @@ def dagger_warm_start(
     regret_weight: float = 0.0,
     final_learning_rate: float | None = None,
     augment_symmetries: bool = False,
+    weight_decay: float = 0.0,
     verbose: bool = True,
     logger: Any = None,
     on_round_end: Callable[[list[dict[str, float]]], None] | None = None,
@@ -275,6 +277,9 @@ def dagger_warm_start(
         8 symmetries (:mod:`envs.formation.symmetry`): observations, labels, soft targets and
         regrets are rotated or mirrored together, so every stored scene trains in 8 orientations
         at no extra expert or env cost. Needs the formation env's observation layout.
+    :param weight_decay: 0 trains with Adam; a value > 0 with AdamW's decoupled weight decay of
+        that rate (torch's ``AdamW``), a regulariser against fitting the stored danger states
+        better than new ones (docs/experiments.md, probe P1).
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
     :param on_round_end: called with the records so far after each round, e.g. to checkpoint
@@ -292,7 +297,12 @@ def dagger_warm_start(
         check_layout(env.observation_space)
     gamma = float(model.gamma)
     policy = model.policy
-    optimizer = torch.optim.Adam(policy.parameters(), lr=learning_rate)
+    if weight_decay > 0:
+        optimizer = torch.optim.AdamW(
+            policy.parameters(), lr=learning_rate, weight_decay=weight_decay
+        )
+    else:
+        optimizer = torch.optim.Adam(policy.parameters(), lr=learning_rate)
     learning_rates = round_learning_rates(learning_rate, final_learning_rate, iterations)
     dataset: dict[str, list[np.ndarray]] = {}
     history: list[dict[str, float]] = []

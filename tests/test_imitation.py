@@ -68,6 +68,9 @@ def test_settings_are_validated():
     with pytest.raises(ConfigError, match="imitation.regret_weight=-1"):
         imitation_settings({"expert": "planner", "regret_weight": -1})
     assert imitation_settings({})["regret_weight"] == 0.0
+    assert imitation_settings({})["weight_decay"] == 0.0
+    with pytest.raises(ConfigError, match="imitation.weight_decay=-0.1"):
+        imitation_settings({"weight_decay": -0.1})
     assert imitation_settings({})["final_learning_rate"] is None
     assert imitation_settings({})["expert_kwargs"] == {}
     with pytest.raises(ConfigError, match="'agent_marign' is not an argument of the planner"):
@@ -211,6 +214,23 @@ def test_regret_weight_lowers_the_expected_regret():
         return float((probs * regrets).sum(-1).mean())
 
     assert expected_regret_after(50.0) < 0.8 * expected_regret_after(0.0)
+
+
+def test_weight_decay_shrinks_the_weights():
+    """Same data, same start: AdamW's decay leaves smaller weights than plain Adam, and a zero
+    decay is plain Adam (the same weights as the default)."""
+    planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
+    start = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+
+    def weights_after(**dagger: Any) -> torch.Tensor:
+        model = _warm_started_copy(
+            start, planner, steps_per_iteration=20, epochs=8, learning_rate=3e-3, **dagger
+        )
+        return torch.cat([p.detach().flatten() for p in model.policy.parameters()])
+
+    default, decayed = weights_after(), weights_after(weight_decay=20.0)
+    assert torch.equal(weights_after(weight_decay=0.0), default)
+    assert decayed.norm() < 0.9 * default.norm()
 
 
 def test_augmentation_teaches_the_mirrored_scenes():
