@@ -66,6 +66,27 @@ INIT_FROM_RECORD = "init_from.json"
 it was when the run started, since shipping a newer model under the same name replaces both."""
 
 
+#: a warm start's checkpoint of its latest round, which a longer rerun of its command overwrites
+LAST_ROUND_ZIP = "imitation_last.zip"
+
+
+def _round_checkpoint(init_from: Path, folder: Path) -> Path:
+    """The per-round checkpoint that holds the same weights as ``init_from``, a warm start's
+    ``checkpoints/imitation_last.zip`` (its round count is the length of ``imitation.json``): the
+    earlier command writes it again on a rerun, whereas its ``imitation_last.zip`` would then
+    hold its final round, not the one the later stage started from."""
+    record = folder / "imitation.json"
+    rounds = len(json.loads(record.read_text())) if record.is_file() else 0
+    round_zip = init_from.with_name(f"imitation_round_{rounds}.zip")
+    if rounds == 0 or not (folder / "checkpoints" / round_zip.name).is_file():
+        raise ValueError(
+            f"{init_from} is the last round of a warm start, and {folder} has no "
+            f"checkpoints/{round_zip.name} ({rounds} rounds in imitation.json): the command "
+            "chain cannot say which round it was; start from a per-round checkpoint instead"
+        )
+    return round_zip
+
+
 def command_chain(config: dict[str, Any], run_dir: str | Path | None = None) -> list[str]:
     """The ``train`` commands that made a run, earliest first: when ``init_from`` names a
     checkpoint of another run folder (``config.yml`` beside it or one level up), that run's
@@ -74,6 +95,9 @@ def command_chain(config: dict[str, Any], run_dir: str | Path | None = None) -> 
     (``checkpoints/<name>.zip``) is replaced by the run folder it was shipped from, after the
     commands of its manifest entry: the entry the run recorded when it started
     (:data:`INIT_FROM_RECORD`), else the current one. A checkpoint from elsewhere ends the chain.
+    A start from a warm start's ``checkpoints/imitation_last.zip`` (e.g. of a stopped run) is
+    written as a start from the per-round checkpoint of the same round, which the earlier
+    command writes again when it is rerun whole.
 
     :param config: the run's ``config.yml`` as a dict.
     :param run_dir: the run's folder (to read its :data:`INIT_FROM_RECORD`).
@@ -84,10 +108,14 @@ def command_chain(config: dict[str, Any], run_dir: str | Path | None = None) -> 
     folder = Path(run_dir).resolve() if run_dir is not None else None  # the earliest stage's
     seen: set[Path] = {folder} if folder is not None else set()
     while config.get("init_from"):
-        given = Path(config["init_from"]).parent
+        init_from = Path(config["init_from"])
+        given = init_from.parent
         found = [d for d in (given, given.parent) if (d / "config.yml").is_file()]
         if not found or found[0].resolve() in seen:
             break
+        if init_from.name == LAST_ROUND_ZIP:
+            same_round = _round_checkpoint(init_from, found[0])
+            stages[0] = ({**stages[0][0], "init_from": str(same_round)}, stages[0][1])
         folder = found[0].resolve()
         seen.add(folder)
         config = yaml.safe_load((found[0] / "config.yml").read_text())

@@ -507,3 +507,30 @@ def test_shipped_command_reproduces_the_warm_start():
     command = run_command(config)
     assert "--set 'imitation={" in command and "iterations: 2" in command
     assert "--set n_timesteps=0" in command
+
+
+def test_a_chain_from_a_stopped_warm_start_names_the_round_it_started_from(tmp_path):
+    """A stage started from ``checkpoints/imitation_last.zip`` of a warm start that stopped after 2
+    of 3 rounds ships as a start from ``imitation_round_2.zip``, the file the earlier command
+    writes again when rerun (its ``imitation_last.zip`` would then hold round 3)."""
+    from sb3_mafcoa.ship import command_chain
+
+    first = tmp_path / "first"
+    (first / "checkpoints").mkdir(parents=True)
+    imitation = {"iterations": 3, "steps_per_iteration": 8}
+    first_config = {"algo": "mafcoa", "scenario": "formation-3", "seed": 0, "imitation": imitation}
+    (first / "config.yml").write_text(yaml.safe_dump(first_config))
+    (first / "imitation.json").write_text(json.dumps([{"iteration": 0}, {"iteration": 1}]))
+    later = {
+        "algo": "mafcoa",
+        "scenario": "formation-3",
+        "seed": 1,
+        "init_from": str(first / "checkpoints" / "imitation_last.zip"),
+    }
+    with pytest.raises(ValueError, match="no checkpoints/imitation_round_2.zip .2 rounds"):
+        command_chain(later, tmp_path / "later")
+    (first / "checkpoints" / "imitation_round_2.zip").write_bytes(b"weights of round 2")
+    chain = command_chain(later, tmp_path / "later")
+    assert len(chain) == 2 and chain[0].endswith(f"--run-dir {first}")
+    assert "iterations: 3" in chain[0]
+    assert chain[1].endswith(f"init_from={first / 'checkpoints' / 'imitation_round_2.zip'}")
