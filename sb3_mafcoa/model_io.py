@@ -113,3 +113,15 @@ def load_model(
         if problem:
             raise CheckpointError(f"checkpoint {path} does not fit this env: {problem}")
     return PPO.load(path, device=device, **kwargs)
+
+
+#: a DAgger warm start's checkpoint of its latest round, inside its run folder
+IMITATION_LAST = Path("checkpoints") / "imitation_last.zip"
+#: every DAgger round's policy, ``{round}`` counting from 1 (for weight averages and comparisons)
+IMITATION_ROUND = "checkpoints/imitation_round_{round}.zip"
+
+
+def finished_rounds(run_dir: str | Path) -> int:
+    """DAgger rounds recorded in ``imitation.json`` (written after each round), 0 if none."""
+    path = Path(run_dir) / "imitation.json"
+    return len(json.loads(path.read_text())) if path.is_file() else 0

@@ -18,7 +18,13 @@ from typing import Any
 import yaml
 
 from sb3_mafcoa.evaluation import evaluate
-from sb3_mafcoa.model_io import atomic_write_json, load_model
+from sb3_mafcoa.model_io import (
+    IMITATION_LAST,
+    IMITATION_ROUND,
+    atomic_write_json,
+    finished_rounds,
+    load_model,
+)
 
 CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
 TEST_EPISODES, TEST_SEED = 10, 5000
@@ -66,19 +72,14 @@ INIT_FROM_RECORD = "init_from.json"
 it was when the run started, since shipping a newer model under the same name replaces both."""
 
 
-#: a warm start's checkpoint of its latest round, which a longer rerun of its command overwrites
-LAST_ROUND_ZIP = "imitation_last.zip"
-
-
 def _round_checkpoint(init_from: Path, folder: Path) -> Path:
     """The per-round checkpoint that holds the same weights as ``init_from``, a warm start's
     ``checkpoints/imitation_last.zip`` (its round count is the length of ``imitation.json``): the
     earlier command writes it again on a rerun, whereas its ``imitation_last.zip`` would then
     hold its final round, not the one the later stage started from."""
-    record = folder / "imitation.json"
-    rounds = len(json.loads(record.read_text())) if record.is_file() else 0
-    round_zip = init_from.with_name(f"imitation_round_{rounds}.zip")
-    if rounds == 0 or not (folder / "checkpoints" / round_zip.name).is_file():
+    rounds = finished_rounds(folder)
+    round_zip = init_from.with_name(Path(IMITATION_ROUND.format(round=rounds)).name)
+    if rounds == 0 or not (folder / IMITATION_ROUND.format(round=rounds)).is_file():
         raise ValueError(
             f"{init_from} is the last round of a warm start, and {folder} has no "
             f"checkpoints/{round_zip.name} ({rounds} rounds in imitation.json): the command "
@@ -113,7 +114,7 @@ def command_chain(config: dict[str, Any], run_dir: str | Path | None = None) -> 
         found = [d for d in (given, given.parent) if (d / "config.yml").is_file()]
         if not found or found[0].resolve() in seen:
             break
-        if init_from.name == LAST_ROUND_ZIP:
+        if init_from.name == IMITATION_LAST.name:
             same_round = _round_checkpoint(init_from, found[0])
             stages[0] = ({**stages[0][0], "init_from": str(same_round)}, stages[0][1])
         folder = found[0].resolve()

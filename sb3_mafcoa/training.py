@@ -21,13 +21,16 @@ from sb3_mafcoa.buffers import TeamRolloutBuffer
 from sb3_mafcoa.callbacks import CheckpointSaver, IndicatorCallback, PeriodicEvalCallback
 from sb3_mafcoa.config import ConfigError, TrainConfig
 from sb3_mafcoa.evaluation import evaluate, write_summaries
-from sb3_mafcoa.model_io import atomic_save, atomic_write_json
+from sb3_mafcoa.model_io import (
+    IMITATION_LAST,
+    IMITATION_ROUND,
+    atomic_save,
+    atomic_write_json,
+    finished_rounds,
+)
 from sb3_mafcoa.ship import record_init_from
 from sb3_mafcoa.vec_env import make_vec_env
 
-IMITATION_LAST = Path("checkpoints") / "imitation_last.zip"
-#: every DAgger round's policy, ``{round}`` counting from 1 (for weight averages and comparisons)
-IMITATION_ROUND = "checkpoints/imitation_round_{round}.zip"
 """Where a run keeps its DAgger policy after each finished round (relative to the run folder)."""
 
 
@@ -123,7 +126,7 @@ def train(
             if partial.is_file() and not (run_dir / "imitation.zip").is_file():
                 raise ConfigError(
                     f"{run_dir} stopped during its DAgger warm start, after "
-                    f"{_finished_rounds(run_dir)} of "
+                    f"{finished_rounds(run_dir)} of "
                     f"{config.imitation['iterations']} rounds; a warm start cannot be resumed "
                     f"(its dataset is not saved). Start a new run with "
                     f"--set init_from={partial} and the remaining rounds."
@@ -277,17 +280,11 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
         )
     except KeyboardInterrupt:
         if verbose:
-            rounds = _finished_rounds(run_dir)
+            rounds = finished_rounds(run_dir)
             kept = f"round {rounds}'s policy is {last_round}" if rounds else "no round had finished"
             print(f"\n[dagger] interrupted; {kept}", flush=True)
         raise
     atomic_save(model, run_dir / "imitation.zip")
-
-
-def _finished_rounds(run_dir: Path) -> int:
-    """DAgger rounds recorded in ``imitation.json`` (written after each round), 0 if none."""
-    path = run_dir / "imitation.json"
-    return len(json.loads(path.read_text())) if path.is_file() else 0
 
 
 def _imitation_totals(run_dir: Path) -> dict[str, Any]:

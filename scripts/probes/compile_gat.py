@@ -11,23 +11,11 @@ difference between the two outputs. Needs a C++ compiler for inductor's CPU code
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 
-import numpy as np
 import torch
+from extractor_parts import median_ms  # the sibling probe (this folder is on sys.path)
 
 from sb3_mafcoa.gat import GraphAttentionNetwork
-
-
-def median_ms(fn: Callable[[], None], repeats: int = 20) -> float:
-    for _ in range(3):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.process_time()
-        fn()
-        times.append(time.process_time() - start)
-    return 1000 * float(np.median(times))
 
 
 def main() -> None:
@@ -43,8 +31,10 @@ def main() -> None:
     compiled = torch.compile(net, dynamic=True)
     compiled(x, adj, None, receivers).sum().backward()
     compile_s = time.perf_counter() - start
-    eager_ms = median_ms(lambda: net(x, adj, None, receivers).sum().backward())
-    compiled_ms = median_ms(lambda: compiled(x, adj, None, receivers).sum().backward())
+    eager_ms = median_ms(lambda: net(x, adj, None, receivers).sum().backward(), 20, warmup=3)
+    compiled_ms = median_ms(
+        lambda: compiled(x, adj, None, receivers).sum().backward(), 20, warmup=3
+    )
     diff = (net(x, adj, None, receivers) - compiled(x, adj, None, receivers)).abs().max()
     print(f"compile + first call: {compile_s:.0f} s")
     print(

@@ -26,8 +26,10 @@ from sb3_mafcoa.extractor import MAFCOAExtractor
 from sb3_mafcoa.obs_utils import agent_index, own_rows
 
 
-def median_ms(fn: Callable[[], None], repeats: int) -> float:
-    fn()
+def median_ms(fn: Callable[[], None], repeats: int, warmup: int = 1) -> float:
+    """Median CPU milliseconds of ``repeats`` calls of ``fn`` after ``warmup`` calls."""
+    for _ in range(warmup):
+        fn()
     times = []
     for _ in range(repeats):
         start = time.process_time()
