@@ -13,7 +13,8 @@ Sections:
   scale    env + policy inference agent-steps/s for N = 3 .. 48.
   memory   peak memory of a filled rollout buffer, N=6 and N=48.
   procs    vec-env stepping with n_procs=2 over n_procs=1.
-  latency  one agent's deterministic decision (one observation, no grad), microseconds.
+  latency  deterministic decisions (one agent, one team; no grad), microseconds, actor path
+           against the whole extractor.
 mpe2 is optional (pip install .[bench]); without it the env section says so.
 """
 
@@ -95,6 +96,20 @@ def _median_ms(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - start)
     return float(np.median(times) * 1e3)
+
+
+def _interleaved_median_ms(fns: list, repeats: int) -> list[float]:
+    """Median wall-clock milliseconds of each of ``fns``, called in turn in every repeat, so that
+    a change of load on the machine touches all of them alike."""
+    times = np.zeros((repeats, len(fns)))
+    for fn in fns:
+        fn()
+    for r in range(repeats):
+        for k, fn in enumerate(fns):
+            start = time.perf_counter()
+            fn()
+            times[r, k] = time.perf_counter() - start
+    return list(np.median(times, axis=0) * 1e3)
 
 
 class _PlainGAT(torch.nn.Module):
@@ -283,21 +298,45 @@ def section_procs(seconds: float) -> None:
 
 
 def section_latency(repeats: int = 300) -> None:
-    from sb3_mafcoa import MAFCOAPolicy
+    from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
-    print("\n## latency: one agent's deterministic decision (no grad)")
-    print("| N | policy | microseconds (median) |\n|---|---|---|")
+    from sb3_mafcoa import MAFCOAPolicy
+    from sb3_mafcoa.evaluation import stack_observations
+
+    print("\n## latency: deterministic decisions (no grad), microseconds (median)")
+    print(
+        "SB3's default `get_distribution` runs the whole extractor; MAFCOAPolicy's runs the actor's\n"
+        "part only (no action attention network). Same actions (tests/test_model.py).\n"
+    )
+    print(
+        "| N | rows | predict | distribution, actor path | distribution, whole extractor "
+        "(SB3 default) | actor / whole |\n|---|---|---|---|---|---|"
+    )
     for n in (3, 6):
         env = make_env(f"obstacles-{n}", n_obstacles=6)
         obs, _ = env.reset(seed=0)
-        one = obs["agent_0"]
         policy = MAFCOAPolicy(
             env.observation_space("agent_0"), env.action_space("agent_0"), lambda _: 3e-4
         )
         policy.set_training_mode(False)
-        with torch.no_grad():
-            ms = _median_ms(lambda p=policy, o=one: p.predict(o, deterministic=True), repeats)
-        print(f"| {n} | MAFC-OA | {ms * 1e3:,.0f} |", flush=True)
+        for rows, batch in ((1, obs["agent_0"]), (n, stack_observations(obs, env.possible_agents))):
+            tensors = policy.obs_to_tensor(batch)[0]
+            with torch.no_grad():
+                predict, actor, whole = _interleaved_median_ms(
+                    [
+                        lambda b=batch, p=policy: p.predict(b, deterministic=True),
+                        lambda t=tensors, p=policy: p.get_distribution(t).mode(),
+                        lambda t=tensors, p=policy: MultiInputActorCriticPolicy.get_distribution(
+                            p, t
+                        ).mode(),
+                    ],
+                    repeats,
+                )
+            print(
+                f"| {n} | {rows} | {predict * 1e3:,.0f} | {actor * 1e3:,.0f} | {whole * 1e3:,.0f} "
+                f"| {actor / whole:.2f} |",
+                flush=True,
+            )
 
 
 SECTIONS = ("env", "gat", "learn", "scale", "memory", "procs", "latency")

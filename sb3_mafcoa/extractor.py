@@ -153,6 +153,15 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
             self.obstacle_mlp = nn.Sequential(nn.Linear(of, lstm_dim), nn.ReLU())
 
     def forward(self, observations: dict[str, Tensor]) -> Tensor:
+        return self._features(observations, with_critic=True)
+
+    def actor_features(self, observations: dict[str, Tensor]) -> Tensor:
+        """``[h_s || h_o]`` alone ``(B, actor_dim)``: what the actor reads, without running the
+        action attention network (the critic's part). The same numbers as the first
+        ``actor_dim`` columns of :meth:`forward`, since the two share every op up to there."""
+        return self._features(observations, with_critic=False)
+
+    def _features(self, observations: dict[str, Tensor], with_critic: bool) -> Tensor:
         n = self.n_agents
         index = agent_index(observations["agent_index"], n)
         team = observations["team_obs"]
@@ -174,7 +183,7 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
             h_s = self._observation_nodes(team, adj, receivers=index)
 
         h_o = self._encode_obstacles(observations["obstacles"], observations["obstacle_mask"])
-        if not self.action_attention:
+        if not (self.action_attention and with_critic):
             return torch.cat([h_s, h_o], dim=-1)
         # action attention reads no positions in "frame"/"none" modes: per team whenever grouped
         positions = observations["team_obs"][..., 0:2]

@@ -6,8 +6,10 @@ from typing import Any
 
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.policies import MultiInputActorCriticPolicy
-from stable_baselines3.common.type_aliases import Schedule
+from stable_baselines3.common.preprocessing import preprocess_obs
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import Tensor, nn
 
 from sb3_mafcoa.extractor import MAFCOAExtractor
@@ -124,11 +126,25 @@ class MAFCOAPolicy(MultiInputActorCriticPolicy):
         if self.training != mode:
             super().set_training_mode(mode)
 
+    def get_distribution(self, obs: PyTorchObs) -> Distribution:
+        """The action distribution from the actor's features alone: ``predict`` (evaluation,
+        DAgger's student rollouts) skips the action attention network, which only the critic
+        reads. The actions are the same as through the full features (tested)."""
+        latent_pi = self.mlp_extractor.forward_actor(self._actor_features(obs))
+        return self._get_action_dist_from_latent(latent_pi)
+
     def action_logits(self, obs: dict[str, Tensor]) -> Tensor:
         """Per-agent action logits ``(B, 5)`` (for tests and analysis)."""
-        features = self.extract_features(obs)
-        latent_pi = self.mlp_extractor.forward_actor(features)
+        latent_pi = self.mlp_extractor.forward_actor(self._actor_features(obs))
         return self.action_net(latent_pi)
+
+    def _actor_features(self, obs: PyTorchObs) -> Tensor:
+        extractor = self.features_extractor
+        if not hasattr(extractor, "actor_features"):
+            return self.extract_features(obs)
+        return extractor.actor_features(
+            preprocess_obs(obs, self.observation_space, normalize_images=self.normalize_images)
+        )
 
     @torch.no_grad()
     def decide(self, observation: dict[str, Any]) -> int:

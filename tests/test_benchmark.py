@@ -17,7 +17,7 @@ def test_benchmark_env_and_latency_sections_print_tables():
     ).stdout
     assert "| formation_v0 | 6 | 12 |" in out
     assert "| mpe2 simple_formation_v2 | 6 |" in out
-    assert "| 3 | MAFC-OA |" in out
+    assert "| 3 | 1 |" in out and "| 6 | 6 |" in out
 
 
 def test_benchmark_gat_section_checks_and_prints_both_layers():

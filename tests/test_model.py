@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from stable_baselines3.common.preprocessing import preprocess_obs
 from torch_geometric.nn import DenseGATConv
 
 from sb3_mafcoa.gat import EdgeDenseGATConv
@@ -13,6 +14,7 @@ from tests.helpers import (
     make_policy,
     rows,
     synthetic_team,
+    to_tensor,
 )
 
 
@@ -142,6 +144,32 @@ def test_team_actions_reach_the_critic_only():
     logits_c, values_c = logits_and_values(policy, changed)
     torch.testing.assert_close(logits_c, logits, rtol=0, atol=0)
     assert not torch.allclose(values_c, values)
+
+
+@pytest.mark.parametrize("relative", ["edge", "frame"])
+def test_actor_path_skips_the_action_network_and_gives_the_same_actions(relative):
+    policy = make_policy(n_agents=6, relative_positions=relative)
+    teams = [env_team_batch("obstacles-6", seed=s, n_obstacles=6, steps=5) for s in range(3)]
+    batch = {k: np.concatenate([t[k] for t in teams]) for k in teams[0]}
+    obs = to_tensor(policy, batch)
+    with torch.no_grad():
+        full = policy.extract_features(obs)
+        through_full = policy.action_net(policy.mlp_extractor.forward_actor(full))
+        calls = []
+        hook = policy.features_extractor.action_gat.register_forward_hook(
+            lambda *_: calls.append(1)
+        )
+        actor_only = policy.features_extractor.actor_features(
+            preprocess_obs(obs, policy.observation_space)
+        )
+        logits = policy.action_logits(obs)
+        actions, _ = policy.predict(batch, deterministic=True)
+        hook.remove()
+    assert calls == []
+    assert actor_only.shape == (18, policy.features_extractor.actor_dim)
+    torch.testing.assert_close(actor_only, full[:, : actor_only.shape[1]], rtol=0, atol=0)
+    torch.testing.assert_close(logits, through_full, rtol=0, atol=0)
+    np.testing.assert_array_equal(actions, through_full.argmax(dim=-1).numpy())
 
 
 @pytest.mark.parametrize("relative", ["edge", "none", "frame"])
