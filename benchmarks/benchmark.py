@@ -88,22 +88,16 @@ def section_env(seconds: float) -> None:
 
 
 def _median_ms(fn, repeats: int) -> float:
-    for _ in range(3):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times) * 1e3)
+    return _interleaved_median_ms([fn], repeats)[0]
 
 
-def _interleaved_median_ms(fns: list, repeats: int) -> list[float]:
-    """Median wall-clock milliseconds of each of ``fns``, called in turn in every repeat, so that
-    a change of load on the machine touches all of them alike."""
+def _interleaved_median_ms(fns: list, repeats: int, warmup: int = 3) -> list[float]:
+    """Median wall-clock milliseconds of each of ``fns``, called in turn in every repeat (after
+    ``warmup`` calls each), so that a change of load on the machine touches all of them alike."""
     times = np.zeros((repeats, len(fns)))
-    for fn in fns:
-        fn()
+    for _ in range(warmup):
+        for fn in fns:
+            fn()
     for r in range(repeats):
         for k, fn in enumerate(fns):
             start = time.perf_counter()

@@ -78,8 +78,9 @@ def _round_checkpoint(init_from: Path, folder: Path) -> Path:
     earlier command writes it again on a rerun, whereas its ``imitation_last.zip`` would then
     hold its final round, not the one the later stage started from."""
     rounds = finished_rounds(folder)
-    round_zip = init_from.with_name(Path(IMITATION_ROUND.format(round=rounds)).name)
-    if rounds == 0 or not (folder / IMITATION_ROUND.format(round=rounds)).is_file():
+    round_file = IMITATION_ROUND.format(round=rounds)
+    round_zip = init_from.with_name(Path(round_file).name)
+    if rounds == 0 or not (folder / round_file).is_file():
         raise ValueError(
             f"{init_from} is the last round of a warm start, and {folder} has no "
             f"checkpoints/{round_zip.name} ({rounds} rounds in imitation.json): the command "

@@ -31,8 +31,6 @@ from sb3_mafcoa.model_io import (
 from sb3_mafcoa.ship import record_init_from
 from sb3_mafcoa.vec_env import make_vec_env
 
-"""Where a run keeps its DAgger policy after each finished round (relative to the run folder)."""
-
 
 def new_run_dir(log_root: str | Path, algo: str, scenario: str) -> Path:
     """``<log_root>/<algo>/<scenario>_<k>`` with k one more than the highest existing."""
