@@ -14,9 +14,15 @@ How it works, for agent i (from agent i's observation alone):
   vertex (Hungarian-assigned, moving with the centre's velocity), plus ``collision_cost`` per
   predicted overlap and a soft penalty inside ``obstacle_margin``. Obstacles are extrapolated along
   their sensed velocity, bouncing off the walls as in the env.
-- Teammates are planned first in index order (agents 0..i-1), each avoiding the plans before
-  it, and agent i then avoids their planned paths. Agent i plans them with its own sensed obstacles
-  (all it knows), so its action is a function of its own observation, like the learner's.
+- Teammates are planned first in a priority order, each avoiding the plans before it, and agent i
+  then avoids their planned paths. Agent i plans them with its own sensed obstacles (all it
+  knows), so its action is a function of its own observation, like the learner's. The order is
+  ``priority``: ``"index"`` (agents 0..i-1 first, the default) or by each agent's distance to
+  its assigned vertex, ``"nearest_first"`` or ``"farthest_first"``. The index is not in the
+  learner's input (its GAT is blind to which row is which), so under ``"index"`` part of the
+  labels is a function of something the learner cannot see (docs/experiments.md, P2 and P10); the
+  distance orders are computed from the team's positions, which every agent observes alike, so
+  relabelling the agents leaves each agent's costs unchanged (up to exact ties in distance).
 - Only the first action is taken; the plan is redone every step.
 
 The search needs the exact lattice, so it supports ``dynamics="kinematic"`` only, and it needs
@@ -35,6 +41,7 @@ from envs.formation.geometry import assign_vertices
 from envs.observations import agent_batch, require_whole_team
 
 _MOVES = ACTION_DIRECTIONS.astype(np.int64)  # (5, 2) lattice steps of the actions
+PRIORITIES = ("index", "nearest_first", "farthest_first")
 
 
 class LatticePlanner:
@@ -46,6 +53,8 @@ class LatticePlanner:
     :param agent_margin: clearance to a teammate's planned position below which it starts.
     :param margin_weight: weight of the soft penalties (per step, relative to distance).
     :param collision_cost: cost of one predicted overlap with an obstacle or a teammate.
+    :param priority: the order in which the team is planned: ``"index"``, ``"nearest_first"`` or
+        ``"farthest_first"`` (distance to the assigned vertex; ties by index).
     """
 
     def __init__(
@@ -56,6 +65,7 @@ class LatticePlanner:
         agent_margin: float = 0.02,
         margin_weight: float = 1.0,
         collision_cost: float = 100.0,
+        priority: str = "index",
     ) -> None:
         if config.dynamics != "kinematic":
             raise ValueError(
@@ -71,7 +81,10 @@ class LatticePlanner:
         for name, value in (("margin_weight", margin_weight), ("collision_cost", collision_cost)):
             if not value >= 0:
                 raise ValueError(f"{name}={value!r}: must be >= 0")
+        if priority not in PRIORITIES:
+            raise ValueError(f"priority={priority!r}: allowed {PRIORITIES}")
         self.config = config
+        self.priority = priority
         self.horizon = horizon
         self.obstacle_margin = obstacle_margin
         self.agent_margin = agent_margin
@@ -119,12 +132,25 @@ class LatticePlanner:
         vertices, _ = assign_vertices(pos, centre_next, cfg.formation_radius, cfg.rotation)
         steps = np.arange(self.horizon)[:, None]  # goal at step k+1 of the plan
         obstacle_paths, radii = self._obstacle_paths(obs, b, pos[i], vel[i])
+        order = self._priority_order(pos, vertices)
         plans: list[np.ndarray] = []
-        for j in range(i + 1):  # teammates before i in the priority order, then i itself
+        for rank, j in enumerate(order):  # teammates before i in the priority order, then i
             goals = vertices[j] + centre_step * steps
-            costs, path = self._plan(pos[j], goals, obstacle_paths, radii, plans, pos[j + 1 :])
+            later = pos[order[rank + 1 :]]
+            costs, path = self._plan(pos[j], goals, obstacle_paths, radii, plans, later)
+            if j == i:
+                return costs
             plans.append(path)
-        return costs
+        raise AssertionError(f"agent {i} missing from the priority order {order}")
+
+    def _priority_order(self, pos: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+        """Agent indices in planning order (``(N,)``)."""
+        n = len(pos)
+        if self.priority == "index":
+            return np.arange(n)
+        distance = np.linalg.norm(pos - vertices, axis=-1)
+        key = distance if self.priority == "nearest_first" else -distance
+        return np.lexsort((np.arange(n), key))
 
     def _obstacle_paths(
         self, obs: dict[str, np.ndarray], b: int, p: np.ndarray, v: np.ndarray

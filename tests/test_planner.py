@@ -90,3 +90,63 @@ def test_planner_beats_the_classical_controller_at_12_obstacles():
     greedy, _ = evaluate(PotentialFieldController(config), "obstacles-3", 8, 5000, n_obstacles=12)
     assert planned.success_rate >= 7 / 8
     assert planned.success_rate > greedy.success_rate
+
+
+def _relabelled(batch: dict, perm: np.ndarray) -> dict:
+    """The same rows with the team's agents renumbered: new agent k is old agent ``perm[k]``."""
+    out = dict(batch)
+    out["team_obs"] = batch["team_obs"][:, perm]
+    out["team_actions"] = batch["team_actions"][:, perm]
+    out["adjacency"] = batch["adjacency"][:, perm][:, :, perm]
+    out["agent_index"] = np.argsort(perm)[np.asarray(batch["agent_index"])]
+    return out
+
+
+def _crowded(batch: dict) -> dict:
+    """Agents 1 and 2 moved next to agent 0 (the centre kept), so that plans interact."""
+    out = dict(batch)
+    team = batch["team_obs"].copy()
+    centre = team[:, :, 0:2] + team[:, :, 4:6]
+    for k, offset in ((1, (0.13, 0.0)), (2, (0.0, 0.13))):
+        team[:, k, 0:2] = team[:, 0, 0:2] + np.array(offset, dtype=team.dtype)
+    team[:, :, 4:6] = centre - team[:, :, 0:2]
+    out["team_obs"] = team
+    return out
+
+
+def test_distance_priorities_do_not_depend_on_the_agent_index():
+    """Under ``nearest_first``/``farthest_first`` each agent's costs are a function of what the
+    learner sees (positions), so renumbering the team changes none; under ``index`` it does."""
+    with pytest.raises(ValueError, match="priority='random'"):
+        LatticePlanner(scenario_config("obstacles-6"), priority="random")
+    env = make_env("obstacles-6", n_obstacles=12)
+    planners = {
+        p: LatticePlanner(env.config, horizon=4, agent_margin=0.14, priority=p)
+        for p in ("index", "nearest_first", "farthest_first")
+    }
+    perm = np.array([3, 5, 0, 1, 4, 2])
+    obs, _ = env.reset(seed=21)
+    index_moved = 0
+    for _ in range(4):
+        batch = _crowded(stack_observations(obs, env.agents))
+        relabelled = _relabelled(batch, perm)
+        for name, planner in planners.items():
+            costs, again = planner.action_costs(batch), planner.action_costs(relabelled)
+            if name == "index":
+                index_moved += int(not np.array_equal(costs, again))
+            else:
+                np.testing.assert_allclose(again, costs, rtol=0, atol=1e-12, err_msg=name)
+        actions, _ = planners["nearest_first"].predict(batch)
+        obs, *_ = env.step(dict(zip(env.agents, actions.tolist())))
+    assert index_moved > 0  # the index order does read the numbering
+
+
+def test_priority_orders_sort_by_distance_to_the_vertex():
+    config = scenario_config("obstacles-3")
+    pos = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.2]])
+    vertices = np.array([[0.0, 0.3], [0.5, 0.05], [0.0, 0.2]])  # distances 0.3, 0.05, 0
+    order = {
+        p: LatticePlanner(config, priority=p)._priority_order(pos, vertices).tolist()
+        for p in ("index", "nearest_first", "farthest_first")
+    }
+    assert order == {"index": [0, 1, 2], "nearest_first": [2, 1, 0], "farthest_first": [0, 1, 2]}

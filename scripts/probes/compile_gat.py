@@ -1,25 +1,83 @@
 """Probe: does ``torch.compile`` speed up the frame-mode observation GAT on this CPU (issue 4)?
 
 python scripts/probes/compile_gat.py
+python scripts/probes/compile_gat.py --learn --agents 6 --rounds 3
 
-Times forward + backward of the 3-layer network on 510 six-node graphs with one receiver each
-(the frame-mode minibatch), eager against ``torch.compile(dynamic=True)`` in the same process,
-median CPU ms of 20 calls after 3 warm-up calls, and prints the compile time and the largest
-difference between the two outputs. Needs a C++ compiler for inductor's CPU code.
+Without ``--learn``: times forward + backward of the 3-layer network on 510 six-node graphs with
+one receiver each (the frame-mode minibatch), eager against ``torch.compile(dynamic=True)`` in the
+same process, median CPU ms of 20 calls after 3 warm-up calls, and prints the compile time and the
+largest difference between the two outputs.
+
+With ``--learn``: the benchmark's learn section (``benchmarks/benchmark.py``: 8 team copies, 6
+obstacles, n_steps 128, batch 512, 4 epochs, one torch thread) for three policies, one PPO
+iteration each per round, interleaved: SB3's ``MultiInputPolicy``, MAFC-OA (frame mode) eager, and
+MAFC-OA with MLP1 and both GAT networks compiled (``torch.compile(dynamic=True)``); it prints
+agent-steps per CPU-second, the ratios to ``MultiInputPolicy`` and the compile time (paid in the
+warm-up iteration, outside the timed rounds). Needs a C++ compiler for inductor's CPU code.
 """
 
 from __future__ import annotations
 
+import argparse
+import sys
 import time
+from pathlib import Path
 
+import numpy as np
 import torch
 from extractor_parts import median_ms  # the sibling probe (this folder is on sys.path)
 
 from sb3_mafcoa.gat import GraphAttentionNetwork
 
 
+def learn_rates(n: int, rounds: int) -> None:
+    """Print learn() agent-steps per CPU-second: MLP, MAFC-OA eager, MAFC-OA compiled."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+    from benchmark import _learn_model, _one_iteration_rate
+
+    from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer
+
+    def mafcoa(compiled: bool):
+        torch.manual_seed(0)
+        model = _learn_model(
+            MAFCOAPolicy,
+            n,
+            rollout_buffer_class=TeamRolloutBuffer,
+            policy_kwargs=dict(features_extractor_kwargs=dict(relative_positions="frame")),
+        )
+        if compiled:
+            ex = model.policy.features_extractor
+            for name in ("mlp1", "observation_gat", "action_gat"):
+                setattr(ex, name, torch.compile(getattr(ex, name), dynamic=True))
+            start = time.process_time()
+            model.learn(128 * model.get_env().num_envs, reset_num_timesteps=False)
+            print(f"N={n}: compile + one iteration {time.process_time() - start:.0f} CPU s")
+        return model
+
+    models = [_learn_model("MultiInputPolicy", n), mafcoa(False), mafcoa(True)]
+    rates = np.array([[_one_iteration_rate(m) for m in models] for _ in range(rounds)])
+    ref = np.median(rates[:, 0])
+    eager, compiled = (np.median(rates[:, k] / rates[:, 0]) for k in (1, 2))
+    print(
+        f"N={n}: MultiInputPolicy {ref:,.0f}, MAFC-OA eager {np.median(rates[:, 1]):,.0f} "
+        f"(ratio {eager:.2f}), compiled {np.median(rates[:, 2]):,.0f} (ratio {compiled:.2f}) "
+        f"agent-steps per CPU-second, median of {rounds} rounds"
+    )
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--learn", action="store_true", help="time whole PPO iterations")
+    parser.add_argument("--agents", type=int, nargs="+", default=[3, 6])
+    parser.add_argument("--rounds", type=int, default=3)
+    args = parser.parse_args()
     torch.set_num_threads(1)
+    # one compiled code object serves both GAT networks and every N: room for their recompiles
+    torch._dynamo.config.recompile_limit = 64
+    if args.learn:
+        for n in args.agents:
+            learn_rates(n, args.rounds)
+        return
     torch.manual_seed(0)
     graphs, n = 510, 6
     net = GraphAttentionNetwork(64, 4, 16, 3, 64)

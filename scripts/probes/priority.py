@@ -7,6 +7,12 @@ on ``obstacles-N`` and, at every agent-step, asks it again with the team's rows 
 choice under the reversed order is still one of its best actions under the true order.
 
     python scripts/probes/priority.py --agents 6 --obstacles 12
+    python scripts/probes/priority.py --agents 6 --obstacles 12 --agent-margin 0.14 \
+        --priority nearest_first
+
+``--priority`` sets the planner's order (``envs.planner.PRIORITIES``); with an order computed
+from positions the share should be 1 up to exact ties, which checks that such labels do not
+depend on the index.
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ import argparse
 
 import numpy as np
 
-from envs.planner import LatticePlanner
+from envs.planner import PRIORITIES, LatticePlanner
 from envs.scenarios import scenario_config
 from sb3_mafcoa.vec_env import make_vec_env
 
@@ -26,10 +32,14 @@ def main() -> None:
     parser.add_argument("--obstacles", type=int, default=12)
     parser.add_argument("--steps", type=int, default=120)
     parser.add_argument("--seed", type=int, default=11)
+    parser.add_argument("--agent-margin", type=float, default=0.02, help="(planner default 0.02)")
+    parser.add_argument("--priority", default="index", choices=PRIORITIES)
     args = parser.parse_args()
     n, scenario = args.agents, f"obstacles-{args.agents}"
     env = make_vec_env(scenario, n_envs=4, seed=args.seed, n_obstacles=args.obstacles)
-    planner = LatticePlanner(scenario_config(scenario))
+    planner = LatticePlanner(
+        scenario_config(scenario), agent_margin=args.agent_margin, priority=args.priority
+    )
     obs = env.reset()
     unchanged = []
     for _ in range(args.steps):
@@ -43,7 +53,8 @@ def main() -> None:
         obs, _, _, _ = env.step(costs.argmin(-1))
     share = float(np.concatenate(unchanged).mean())
     print(
-        f"N={n}, {args.obstacles} obstacles, {args.steps} steps x {env.num_envs} rows: "
+        f"N={n}, {args.obstacles} obstacles, agent_margin {args.agent_margin}, priority "
+        f"{args.priority}, {args.steps} steps x {env.num_envs} rows: "
         f"the label does not depend on the priority order in {share:.4f} of agent-steps"
     )
 
