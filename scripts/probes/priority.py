@@ -10,6 +10,11 @@ choice under the reversed order is still one of its best actions under the true 
     python scripts/probes/priority.py --agents 6 --obstacles 12 --agent-margin 0.14 \
         --priority nearest_first
 
+It also prints how far apart the two orders' training targets are: the mean total-variation
+distance between the soft labels ``softmax(-cost / T)`` (``--temperature``, the recipe's
+``soft_labels: 0.05``) and the mean clipped regret (``imitation.clipped_regrets``) of the
+reversed order's choice under the true order's costs.
+
 ``--priority`` sets the planner's order (``envs.planner.PRIORITIES``); with an order computed
 from positions the share should be 1 up to exact ties, which checks that such labels do not
 depend on the index.
@@ -23,6 +28,7 @@ import numpy as np
 
 from envs.planner import PRIORITIES, LatticePlanner
 from envs.scenarios import scenario_config
+from sb3_mafcoa.imitation import clipped_regrets, soft_targets
 from sb3_mafcoa.vec_env import make_vec_env
 
 
@@ -34,6 +40,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument("--agent-margin", type=float, default=0.02, help="(planner default 0.02)")
     parser.add_argument("--priority", default="index", choices=PRIORITIES)
+    parser.add_argument("--temperature", type=float, default=0.05)
     args = parser.parse_args()
     n, scenario = args.agents, f"obstacles-{args.agents}"
     env = make_vec_env(scenario, n_envs=4, seed=args.seed, n_obstacles=args.obstacles)
@@ -41,21 +48,28 @@ def main() -> None:
         scenario_config(scenario), agent_margin=args.agent_margin, priority=args.priority
     )
     obs = env.reset()
-    unchanged = []
+    unchanged, distances, regrets = [], [], []
     for _ in range(args.steps):
         costs = planner.action_costs(obs)
         reversed_obs = dict(obs)
         reversed_obs["team_obs"] = obs["team_obs"][:, ::-1].copy()
         reversed_obs["agent_index"] = n - 1 - np.asarray(obs["agent_index"])
-        choice = planner.action_costs(reversed_obs).argmin(-1)
+        other = planner.action_costs(reversed_obs)
+        choice = other.argmin(-1)
         chosen = costs[np.arange(len(choice)), choice]
         unchanged.append(np.isclose(chosen, costs.min(-1)))
+        targets = soft_targets(costs, args.temperature)
+        distances.append(0.5 * np.abs(targets - soft_targets(other, args.temperature)).sum(-1))
+        regrets.append(clipped_regrets(costs)[np.arange(len(choice)), choice])
         obs, _, _, _ = env.step(costs.argmin(-1))
     share = float(np.concatenate(unchanged).mean())
     print(
         f"N={n}, {args.obstacles} obstacles, agent_margin {args.agent_margin}, priority "
         f"{args.priority}, {args.steps} steps x {env.num_envs} rows: "
-        f"the label does not depend on the priority order in {share:.4f} of agent-steps"
+        f"the label does not depend on the priority order in {share:.4f} of agent-steps; "
+        f"soft labels (T={args.temperature}) apart by {np.concatenate(distances).mean():.4f} "
+        f"(total variation), the reversed order's choice costs {np.concatenate(regrets).mean():.4f} "
+        "(clipped regret), means over agent-steps"
     )
 
 
