@@ -175,9 +175,38 @@ def _one_iteration_rate(model) -> float:
     return steps / (time.process_time() - start)
 
 
-def section_learn(iterations: int) -> None:
+def mafcoa_learn_model(n: int, extractor_kwargs: dict):
+    """The learn section's MAFC-OA model (team-shuffling buffer), after its warm-up iteration."""
     from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer
 
+    return _learn_model(
+        MAFCOAPolicy,
+        n,
+        rollout_buffer_class=TeamRolloutBuffer,
+        policy_kwargs=dict(features_extractor_kwargs=extractor_kwargs),
+    )
+
+
+def interleaved_learn_rates(models: list, rounds: int) -> np.ndarray:
+    """``(rounds, len(models))`` agent-steps per CPU-second, one PPO iteration per model per
+    round in turn: interleaving keeps load drift on a shared machine out of the ratios."""
+    return np.array([[_one_iteration_rate(m) for m in models] for _ in range(rounds)])
+
+
+def learn_row(n: int, variants, rounds: int) -> str:
+    """A table row: ``MultiInputPolicy``'s rate, then each MAFC-OA variant's rate and its ratio
+    to it (median over rounds of the per-round ratio)."""
+    models = [_learn_model("MultiInputPolicy", n)]
+    models += [mafcoa_learn_model(n, kwargs) for kwargs in variants]
+    rates = interleaved_learn_rates(models, rounds)
+    cells = " | ".join(
+        f"{np.median(rates[:, k]):,.0f} | {np.median(rates[:, k] / rates[:, 0]):.2f}"
+        for k in range(1, len(models))
+    )
+    return f"| {n} | {np.median(rates[:, 0]):,.0f} | {cells} |"
+
+
+def section_learn(iterations: int) -> None:
     print(
         "\n## learn: PPO.learn() agent-steps per CPU-second (n_steps 128, batch 512, 4 epochs,"
         f" 8 team copies; median of {iterations} rounds, one PPO iteration per policy per round,"
@@ -193,23 +222,7 @@ def section_learn(iterations: int) -> None:
         dict(relative_positions="frame"),
     )
     for n in (3, 6):
-        models = [_learn_model("MultiInputPolicy", n)] + [
-            _learn_model(
-                MAFCOAPolicy,
-                n,
-                rollout_buffer_class=TeamRolloutBuffer,
-                policy_kwargs=dict(features_extractor_kwargs=kwargs),
-            )
-            for kwargs in variants
-        ]
-        # interleaving keeps load drift on a shared machine out of the ratios
-        rounds = np.array([[_one_iteration_rate(m) for m in models] for _ in range(iterations)])
-        ref = float(np.median(rounds[:, 0]))
-        cells = " | ".join(
-            f"{np.median(rounds[:, k]):,.0f} | {np.median(rounds[:, k] / rounds[:, 0]):.2f}"
-            for k in range(1, len(models))
-        )
-        print(f"| {n} | {ref:,.0f} | {cells} |", flush=True)
+        print(learn_row(n, variants, iterations), flush=True)
 
 
 def _inference_rate(n: int, ego: int | None, seconds: float) -> float:

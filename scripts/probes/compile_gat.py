@@ -33,35 +33,28 @@ from sb3_mafcoa.gat import GraphAttentionNetwork
 def learn_rates(n: int, rounds: int) -> None:
     """Print learn() agent-steps per CPU-second: MLP, MAFC-OA eager, MAFC-OA compiled."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-    from benchmark import _learn_model, _one_iteration_rate
+    from benchmark import _learn_model, interleaved_learn_rates, mafcoa_learn_model
 
-    from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer
+    frame = dict(relative_positions="frame")
+    reference = _learn_model("MultiInputPolicy", n)
+    torch.manual_seed(0)
+    eager = mafcoa_learn_model(n, frame)
+    torch.manual_seed(0)
+    compiled = mafcoa_learn_model(n, frame)
+    ex = compiled.policy.features_extractor
+    for name in ("mlp1", "observation_gat", "action_gat"):
+        setattr(ex, name, torch.compile(getattr(ex, name), dynamic=True))
+    start = time.process_time()
+    compiled.learn(128 * compiled.get_env().num_envs, reset_num_timesteps=False)
+    print(f"N={n}: compile + one iteration {time.process_time() - start:.0f} CPU s")
 
-    def mafcoa(compiled: bool):
-        torch.manual_seed(0)
-        model = _learn_model(
-            MAFCOAPolicy,
-            n,
-            rollout_buffer_class=TeamRolloutBuffer,
-            policy_kwargs=dict(features_extractor_kwargs=dict(relative_positions="frame")),
-        )
-        if compiled:
-            ex = model.policy.features_extractor
-            for name in ("mlp1", "observation_gat", "action_gat"):
-                setattr(ex, name, torch.compile(getattr(ex, name), dynamic=True))
-            start = time.process_time()
-            model.learn(128 * model.get_env().num_envs, reset_num_timesteps=False)
-            print(f"N={n}: compile + one iteration {time.process_time() - start:.0f} CPU s")
-        return model
-
-    models = [_learn_model("MultiInputPolicy", n), mafcoa(False), mafcoa(True)]
-    rates = np.array([[_one_iteration_rate(m) for m in models] for _ in range(rounds)])
-    ref = np.median(rates[:, 0])
-    eager, compiled = (np.median(rates[:, k] / rates[:, 0]) for k in (1, 2))
+    rates = interleaved_learn_rates([reference, eager, compiled], rounds)
+    ratio = [np.median(rates[:, k] / rates[:, 0]) for k in (1, 2)]
     print(
-        f"N={n}: MultiInputPolicy {ref:,.0f}, MAFC-OA eager {np.median(rates[:, 1]):,.0f} "
-        f"(ratio {eager:.2f}), compiled {np.median(rates[:, 2]):,.0f} (ratio {compiled:.2f}) "
-        f"agent-steps per CPU-second, median of {rounds} rounds"
+        f"N={n}: MultiInputPolicy {np.median(rates[:, 0]):,.0f}, MAFC-OA eager "
+        f"{np.median(rates[:, 1]):,.0f} (ratio {ratio[0]:.2f}), compiled "
+        f"{np.median(rates[:, 2]):,.0f} (ratio {ratio[1]:.2f}) agent-steps per CPU-second, "
+        f"median of {rounds} rounds"
     )
 
 

@@ -23,13 +23,10 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from benchmark import _learn_model, _one_iteration_rate  # noqa: E402
-
-from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer  # noqa: E402
+from benchmark import learn_row  # noqa: E402
 
 VARIANTS = {
     "MAFC-OA frame (shipped)": dict(relative_positions="frame"),
@@ -47,21 +44,7 @@ def main() -> None:
     print("| N | MultiInputPolicy | " + " | ".join(f"{name} | ratio" for name in VARIANTS) + " |")
     print("|---" * (2 + 2 * len(VARIANTS)) + "|")
     for n in args.agents:
-        models = [_learn_model("MultiInputPolicy", n)] + [
-            _learn_model(
-                MAFCOAPolicy,
-                n,
-                rollout_buffer_class=TeamRolloutBuffer,
-                policy_kwargs=dict(features_extractor_kwargs=kwargs),
-            )
-            for kwargs in VARIANTS.values()
-        ]
-        rates = np.array([[_one_iteration_rate(m) for m in models] for _ in range(args.rounds)])
-        cells = " | ".join(
-            f"{np.median(rates[:, k]):,.0f} | {np.median(rates[:, k] / rates[:, 0]):.2f}"
-            for k in range(1, len(models))
-        )
-        print(f"| {n} | {np.median(rates[:, 0]):,.0f} | {cells} |", flush=True)
+        print(learn_row(n, VARIANTS.values(), args.rounds), flush=True)
 
 
 if __name__ == "__main__":

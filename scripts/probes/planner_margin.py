@@ -47,8 +47,7 @@ def main() -> None:
         )
         print(
             f"agent_margin {margin}, obstacle_margin {obstacle_margin}, priority {priority}: "
-            f"success "
-            f"{summary.success_rate:.2f}, collisions/episode {summary.collisions:.2f} "
+            f"success {summary.success_rate:.2f}, collisions/episode {summary.collisions:.2f} "
             f"(with teammates {sum(r.collisions_agent for r in results)}, obstacles "
             f"{sum(r.collisions_obstacle for r in results)}), {args.episodes} episodes from seed "
             f"{args.seed}, {summary.wall_s:.0f}s",
