@@ -234,6 +234,48 @@ def _rollout(
     return obs, {k: np.stack(v) for k, v in stored.items()}, episodes
 
 
+def fresh_scores(
+    policy: ActorCriticPolicy, data: dict[str, np.ndarray], n: int, batch_teams: int = 256
+) -> dict[str, float]:
+    """How well ``policy`` already imitates a round's new rows, before it is fitted on them.
+
+    The logged ``accuracy`` is measured on rows the policy trains on; these rows are held out
+    for the policy that is scored (in learner rounds, the one that visited them), so they
+    measure how it generalises to its own states.
+
+    :param policy: the policy before this round's fit.
+    :param data: the round's rollout, leading dims ``(steps, rows)``, whole teams of ``n`` rows.
+    :param n: agents per team.
+    :param batch_teams: teams per forward pass.
+    :return: ``fresh_accuracy``, the share of rows where the policy's most likely action is the
+        expert's; with ``regrets`` in ``data`` also ``fresh_regret``, the mean clipped regret of
+        that action (0 for any of several equally good actions, unlike the accuracy), and
+        ``fresh_capped``, the share where it is at :data:`REGRET_CAP` (a predicted collision or a
+        detour of at least one unit).
+    """
+    skip = ("labels", "targets", "regrets", "rewards", "dones", "returns")
+    obs = {k: v.reshape(-1, *v.shape[2:]) for k, v in data.items() if k not in skip}
+    chosen = []
+    was_training = policy.training
+    policy.set_training_mode(False)
+    with torch.no_grad():
+        for s in range(0, len(obs["team_obs"]), batch_teams * n):
+            chunk = {
+                k: torch.as_tensor(v[s : s + batch_teams * n], device=policy.device)
+                for k, v in obs.items()
+            }
+            chosen.append(policy.get_distribution(chunk).mode().cpu().numpy())
+    policy.set_training_mode(was_training)
+    actions = np.concatenate(chosen).astype(np.int64)
+    scores = {"fresh_accuracy": float(np.mean(actions == data["labels"].reshape(-1)))}
+    if "regrets" in data:
+        regrets = data["regrets"].reshape(len(actions), -1)
+        taken = regrets[np.arange(len(actions)), actions]
+        scores["fresh_regret"] = float(taken.mean())
+        scores["fresh_capped"] = float(np.mean(taken >= REGRET_CAP))
+    return scores
+
+
 def dagger_warm_start(
     model: PPO,
     expert: Any,
@@ -285,7 +327,9 @@ def dagger_warm_start(
     :param on_round_end: called with the records so far after each round, e.g. to checkpoint
         the policy (:func:`sb3_mafcoa.training.warm_start` does), so a stopped run keeps its
         last finished round.
-    :return: one record per round: agent-steps so far, accuracy, losses, learner success.
+    :return: one record per round: agent-steps so far, ``accuracy`` (on the rows being fitted,
+        averaged over the round's epochs), the new rows' :func:`fresh_scores` before the fit,
+        losses and the learner's rollout success.
     """
     env = model.get_env()
     if env is None:
@@ -314,6 +358,7 @@ def dagger_warm_start(
             model, expert, env, obs, steps_per_iteration, it == 0, soft_labels, regret_weight > 0
         )
         agent_steps += steps_per_iteration * rows
+        fresh = fresh_scores(policy, data, n)
         data["returns"] = discounted_returns(data.pop("rewards"), data.pop("dones"), gamma)
         for k, v in data.items():
             dataset.setdefault(k, []).append(v.reshape(-1, *v.shape[2:]))
@@ -373,18 +418,22 @@ def dagger_warm_start(
             if episodes
             else float("nan"),
             "follows": "expert" if it == 0 else "learner",
+            **fresh,
             "wall_s": time.perf_counter() - start,
         }
         history.append(record)
         if logger is not None:
             for k in ("agent_steps", "loss", "accuracy", "rollout_success", "learning_rate"):
                 logger.record(f"imitation/{k}", record[k])
+            for k, v in fresh.items():
+                logger.record(f"imitation/{k}", v)
             logger.dump(step=it)
         if verbose:
             print(
                 f"[dagger] round {it + 1}/{iterations} ({record['follows']}): "
                 f"{agent_steps} agent-steps, {record['dataset_rows']} rows, "
-                f"accuracy {record['accuracy']:.3f}, loss {record['loss']:.3f}, "
+                f"accuracy {record['accuracy']:.3f} (new rows, before the fit: "
+                f"{_fresh_text(fresh)}), loss {record['loss']:.3f}, "
                 f"lr {record['learning_rate']:.2g}, "
                 f"rollout success {record['rollout_success']:.2f} "
                 f"({record['episodes']} episodes), {record['wall_s']:.0f}s",
@@ -393,3 +442,10 @@ def dagger_warm_start(
         if on_round_end is not None:
             on_round_end(history)
     return history
+
+
+def _fresh_text(fresh: dict[str, float]) -> str:
+    text = f"accuracy {fresh['fresh_accuracy']:.3f}"
+    if "fresh_regret" in fresh:
+        text += f", regret {fresh['fresh_regret']:.3f}, capped {fresh['fresh_capped']:.3f}"
+    return text

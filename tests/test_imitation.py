@@ -25,6 +25,7 @@ from sb3_mafcoa.imitation import (
     clipped_regrets,
     dagger_warm_start,
     discounted_returns,
+    fresh_scores,
     imitation_settings,
     round_learning_rates,
     soft_targets,
@@ -534,3 +535,33 @@ def test_a_chain_from_a_stopped_warm_start_names_the_round_it_started_from(tmp_p
     assert len(chain) == 2 and chain[0].endswith(f"--run-dir {first}")
     assert "iterations: 3" in chain[0]
     assert chain[1].endswith(f"init_from={first / 'checkpoints' / 'imitation_round_2.zip'}")
+
+
+def test_fresh_scores_score_the_policy_before_its_fit():
+    """Round 0's record scores the expert's new rows with the policy as it was before the round's
+    fit: the same figures as computed by hand from that policy's modes on the same rows."""
+    planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
+    model = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+    twin = make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3)
+    _, data, _ = _rollout(model, planner, twin, twin.reset(), 20, True, regrets=True)
+    rows = {k: v.reshape(-1, *v.shape[2:]) for k, v in data.items()}
+    with torch.no_grad():
+        modes = model.policy.get_distribution(_observations(rows)).mode().numpy()
+    taken = rows["regrets"][np.arange(len(modes)), modes]
+    expected = {
+        "fresh_accuracy": np.mean(modes == rows["labels"]),
+        "fresh_regret": taken.mean(),
+        "fresh_capped": np.mean(taken >= REGRET_CAP),
+    }
+    assert fresh_scores(model.policy, data, n=3, batch_teams=5) == pytest.approx(expected)
+    history = dagger_warm_start(
+        model,
+        planner,
+        iterations=1,
+        steps_per_iteration=20,
+        learning_rate=1e-2,
+        regret_weight=1.0,
+        verbose=False,
+    )
+    assert {k: history[0][k] for k in expected} == pytest.approx(expected)
+    assert fresh_scores(model.policy, data, n=3) != pytest.approx(expected)  # the fit moved it
