@@ -23,6 +23,7 @@ from __future__ import annotations
 import inspect
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -234,6 +235,36 @@ def _rollout(
     return obs, {k: np.stack(v) for k, v in stored.items()}, episodes
 
 
+@dataclass
+class DaggerState:
+    """What a DAgger run needs to go on after its last finished round.
+
+    :param history: the records of the finished rounds.
+    :param dataset: every row gathered so far, by key, leading dim rows (step-major, whole teams).
+    :param optimizer: the optimiser's ``state_dict()``.
+    :param numpy_rng: ``np.random.get_state()`` (minibatch shuffles, symmetry draws).
+    :param torch_rng: ``torch.get_rng_state()`` (the learner's sampled actions).
+    """
+
+    history: list[dict[str, Any]]
+    dataset: dict[str, np.ndarray]
+    optimizer: dict[str, Any]
+    numpy_rng: tuple
+    torch_rng: torch.Tensor
+
+    def check(self) -> None:
+        """Raise ``ValueError`` naming the mismatch if the parts do not belong together."""
+        if not self.history:
+            raise ValueError("the DAgger state has no finished round")
+        rows = {k: len(v) for k, v in self.dataset.items()}
+        expected = self.history[-1]["dataset_rows"]
+        if "labels" not in rows or set(rows.values()) != {expected}:
+            raise ValueError(
+                f"the DAgger dataset's rows {rows} do not match the "
+                f"{expected} rows recorded after round {len(self.history)}"
+            )
+
+
 def fresh_scores(
     policy: ActorCriticPolicy, data: dict[str, np.ndarray], n: int, batch_teams: int = 256
 ) -> dict[str, float]:
@@ -292,7 +323,8 @@ def dagger_warm_start(
     weight_decay: float = 0.0,
     verbose: bool = True,
     logger: Any = None,
-    on_round_end: Callable[[list[dict[str, float]]], None] | None = None,
+    on_round_end: Callable[[DaggerState], None] | None = None,
+    resume: DaggerState | None = None,
 ) -> list[dict[str, float]]:
     """Train ``model.policy`` to imitate ``expert`` on ``model``'s own vec env (DAgger).
 
@@ -324,9 +356,12 @@ def dagger_warm_start(
         better than new ones (docs/experiments.md, probe P1).
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
-    :param on_round_end: called with the records so far after each round, e.g. to checkpoint
-        the policy (:func:`sb3_mafcoa.training.warm_start` does), so a stopped run keeps its
-        last finished round.
+    :param on_round_end: called with the :class:`DaggerState` after each round, e.g. to
+        checkpoint the policy and the dataset (:func:`sb3_mafcoa.training.warm_start` does), so
+        a stopped run keeps its last finished round and can go on from it.
+    :param resume: the state after a run's last finished round: its records, dataset, optimiser
+        and random states are restored and the rounds after it run (``model`` must hold that
+        round's policy). The env is reset, so the next round starts from new scenes.
     :return: one record per round: agent-steps so far, ``accuracy`` (on the rows being fitted,
         averaged over the round's epochs), the new rows' :func:`fresh_scores` before the fit,
         losses and the learner's rollout success.
@@ -349,11 +384,25 @@ def dagger_warm_start(
         optimizer = torch.optim.Adam(policy.parameters(), lr=learning_rate)
     learning_rates = round_learning_rates(learning_rate, final_learning_rate, iterations)
     dataset: dict[str, list[np.ndarray]] = {}
-    history: list[dict[str, float]] = []
-    obs = env.reset()
+    history: list[dict[str, Any]] = []
     agent_steps = 0
     start = time.perf_counter()
-    for it in range(iterations):
+    if resume is not None:
+        resume.check()
+        if len(resume.history) >= iterations:
+            raise ValueError(
+                f"the DAgger state has {len(resume.history)} finished rounds; "
+                f"iterations={iterations} leaves none to run"
+            )
+        history = [dict(h) for h in resume.history]
+        dataset = {k: [v] for k, v in resume.dataset.items()}
+        agent_steps = int(history[-1]["agent_steps"])
+        start -= float(history[-1]["wall_s"])
+        optimizer.load_state_dict(resume.optimizer)
+        np.random.set_state(resume.numpy_rng)
+        torch.set_rng_state(resume.torch_rng)
+    obs = env.reset()
+    for it in range(len(history), iterations):
         obs, data, episodes = _rollout(
             model, expert, env, obs, steps_per_iteration, it == 0, soft_labels, regret_weight > 0
         )
@@ -363,6 +412,7 @@ def dagger_warm_start(
         for k, v in data.items():
             dataset.setdefault(k, []).append(v.reshape(-1, *v.shape[2:]))
         flat = {k: np.concatenate(v) for k, v in dataset.items()}
+        dataset = {k: [v] for k, v in flat.items()}  # one array per key, not one per round
         total_steps = len(flat["labels"]) // rows
         per_batch = max(1, batch_size // n)
         for group in optimizer.param_groups:
@@ -440,7 +490,15 @@ def dagger_warm_start(
                 flush=True,
             )
         if on_round_end is not None:
-            on_round_end(history)
+            on_round_end(
+                DaggerState(
+                    history=history,
+                    dataset=flat,
+                    optimizer=optimizer.state_dict(),
+                    numpy_rng=np.random.get_state(),
+                    torch_rng=torch.get_rng_state(),
+                )
+            )
     return history
 
 

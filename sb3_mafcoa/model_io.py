@@ -125,3 +125,80 @@ def finished_rounds(run_dir: str | Path) -> int:
     """DAgger rounds recorded in ``imitation.json`` (written after each round), 0 if none."""
     path = Path(run_dir) / "imitation.json"
     return len(json.loads(path.read_text())) if path.is_file() else 0
+
+
+#: a DAgger warm start's rows so far and its optimiser and random states, to go on after a stop
+IMITATION_DATASET = Path("checkpoints") / "imitation_dataset.npz"
+IMITATION_STATE = Path("checkpoints") / "imitation_state.pt"
+#: the reward normaliser's statistics at the end of the latest round (the returns depend on them)
+IMITATION_VECNORMALIZE = Path("checkpoints") / "imitation_vecnormalize.pkl"
+
+
+def save_dagger_state(state: Any, run_dir: str | Path) -> None:
+    """Write a :class:`~sb3_mafcoa.imitation.DaggerState` into ``run_dir`` atomically (the
+    dataset as an ``.npz``, the rest with ``torch.save``; the records are ``imitation.json``,
+    written by the caller). The dataset goes first and the state file, which names the round,
+    last, so a crash between the two is caught by :func:`load_dagger_state`."""
+    import numpy as np
+    import torch
+
+    run_dir = Path(run_dir)
+    dataset = run_dir / IMITATION_DATASET
+    dataset.parent.mkdir(parents=True, exist_ok=True)
+
+    def write_npz(tmp: Path) -> None:
+        with tmp.open("wb") as f:
+            np.savez(f, **state.dataset)
+
+    _replace_atomically(dataset, dataset.with_name(f".{dataset.name}.tmp"), write_npz)
+    payload = {
+        "rounds": len(state.history),
+        "optimizer": state.optimizer,
+        "numpy_rng": state.numpy_rng,
+        "torch_rng": state.torch_rng,
+    }
+    target = run_dir / IMITATION_STATE
+    _replace_atomically(
+        target, target.with_name(f".{target.name}.tmp"), lambda t: torch.save(payload, t)
+    )
+
+
+def load_dagger_state(run_dir: str | Path) -> Any:
+    """The :class:`~sb3_mafcoa.imitation.DaggerState` that :func:`save_dagger_state` wrote,
+    with the records of ``imitation.json``; ``CheckpointError`` names what is missing or does
+    not match."""
+    import numpy as np
+    import torch
+
+    from sb3_mafcoa.imitation import DaggerState
+
+    run_dir = Path(run_dir)
+    paths = [run_dir / IMITATION_DATASET, run_dir / IMITATION_STATE, run_dir / "imitation.json"]
+    missing = [str(p) for p in paths if not p.is_file()]
+    if missing:
+        raise CheckpointError(f"the DAgger warm start cannot go on: missing {', '.join(missing)}")
+    try:
+        payload = torch.load(paths[1], weights_only=False)
+        with np.load(paths[0]) as data:
+            dataset = {k: data[k] for k in data.files}
+    except Exception as exc:  # a truncated or foreign file, whatever the library raises
+        raise CheckpointError(f"the DAgger state in {run_dir} cannot be read: {exc}") from exc
+    history = json.loads(paths[2].read_text())
+    if payload.get("rounds") != len(history):
+        raise CheckpointError(
+            f"{paths[1]} is from round {payload.get('rounds')}, imitation.json records "
+            f"{len(history)} rounds (the run stopped while saving); start a new run with "
+            f"init_from={run_dir / IMITATION_LAST}"
+        )
+    state = DaggerState(
+        history=history,
+        dataset=dataset,
+        optimizer=payload["optimizer"],
+        numpy_rng=payload["numpy_rng"],
+        torch_rng=payload["torch_rng"],
+    )
+    try:
+        state.check()
+    except ValueError as exc:
+        raise CheckpointError(f"{paths[0]}: {exc}") from exc
+    return state

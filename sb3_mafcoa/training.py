@@ -22,11 +22,17 @@ from sb3_mafcoa.callbacks import CheckpointSaver, IndicatorCallback, PeriodicEva
 from sb3_mafcoa.config import ConfigError, TrainConfig
 from sb3_mafcoa.evaluation import evaluate, write_summaries
 from sb3_mafcoa.model_io import (
+    IMITATION_DATASET,
     IMITATION_LAST,
     IMITATION_ROUND,
+    IMITATION_VECNORMALIZE,
+    CheckpointError,
+    atomic_pickle,
     atomic_save,
     atomic_write_json,
     finished_rounds,
+    load_dagger_state,
+    save_dagger_state,
 )
 from sb3_mafcoa.ship import record_init_from
 from sb3_mafcoa.vec_env import make_vec_env
@@ -108,9 +114,11 @@ def train(
     (periodic, ``last.zip``), ``best_model.zip`` (periodic evaluation), ``evaluations.json`` and,
     at the end, ``<scenario>.zip`` and ``final_eval.{json,md}``. Ctrl-C saves
     ``checkpoints/last.zip`` and re-raises ``KeyboardInterrupt``; ``resume=True`` continues from
-    it up to ``n_timesteps``.
+    it up to ``n_timesteps``. A run stopped during its DAgger warm start goes on from its last
+    finished round (:func:`warm_start`), then trains PPO as configured.
     """
     torch.set_num_threads(config.torch_threads)
+    resume_imitation = False
     if resume:
         run_dir = run_dir or latest_run_dir(log_root, config.algo, config.scenario)
         saved = TrainConfig(**_yaml_load(run_dir / "config.yml"))
@@ -122,21 +130,27 @@ def train(
         if not last.is_file():
             partial = run_dir / IMITATION_LAST
             if partial.is_file() and not (run_dir / "imitation.zip").is_file():
-                raise ConfigError(
-                    f"{run_dir} stopped during its DAgger warm start, after "
-                    f"{finished_rounds(run_dir)} of "
-                    f"{config.imitation['iterations']} rounds; a warm start cannot be resumed "
-                    f"(its dataset is not saved). Start a new run with "
-                    f"--set init_from={partial} and the remaining rounds."
-                )
-            raise ConfigError(f"{run_dir} has no checkpoints/last.zip to resume from")
+                if not (run_dir / IMITATION_DATASET).is_file():
+                    raise ConfigError(
+                        f"{run_dir} stopped during its DAgger warm start, after "
+                        f"{finished_rounds(run_dir)} of {config.imitation['iterations']} rounds, "
+                        f"and has no saved dataset ({IMITATION_DATASET}; runs before the "
+                        f"thirteenth session did not save it), so it cannot be resumed. Start a "
+                        f"new run with --set init_from={partial} and the remaining rounds."
+                    )
+                resume_imitation = True
+            else:
+                raise ConfigError(f"{run_dir} has no checkpoints/last.zip to resume from")
     else:
         run_dir = run_dir or new_run_dir(log_root, config.algo, config.scenario)
         run_dir.mkdir(parents=True, exist_ok=True)
         config.save(run_dir / "config.yml")
 
     env = build_env(config)
-    if resume:
+    if resume_imitation:
+        model = _model_after_last_round(config, env, run_dir)
+        env = model.get_env()
+    elif resume:
         stats = run_dir / "checkpoints" / "vecnormalize.pkl"
         if config.normalize_reward and stats.is_file():
             env = VecNormalize.load(str(stats), env.venv)
@@ -151,8 +165,8 @@ def train(
             init_weights(model, config.init_from)
             record_init_from(run_dir, config.init_from)  # which shipped model, if one
     model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
-    if config.imitation is not None and not resume:
-        warm_start(model, config, run_dir, verbose)
+    if config.imitation is not None and (resume_imitation or not resume):
+        warm_start(model, config, run_dir, verbose, resume=resume_imitation)
 
     saver = CheckpointSaver(run_dir, config.checkpoint_freq)
     saver.init_callback(
@@ -234,15 +248,22 @@ def train(
     return run_dir
 
 
-def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) -> None:
+def warm_start(
+    model: PPO, config: TrainConfig, run_dir: Path, verbose: bool, resume: bool = False
+) -> None:
     """DAgger from ``config.imitation["expert"]`` (the classical controller unless set); writes
     ``imitation.json`` and the warm-started policy as ``imitation.zip``.
 
     After every round the policy so far goes to ``checkpoints/imitation_last.zip`` and to
-    ``checkpoints/imitation_round_<k>.zip`` (k = 1, 2, ...), and the records so far to
-    ``imitation.json``, all atomically, so a stopped warm start keeps its last finished round and
-    every round's policy stays available for comparison or averaging. It cannot be resumed in place (the rounds' dataset and the env state
-    are not saved); a new run with ``init_from`` that checkpoint continues from its weights."""
+    ``checkpoints/imitation_round_<k>.zip`` (k = 1, 2, ...), the dataset, optimiser and random
+    states to ``checkpoints/imitation_dataset.npz`` and ``imitation_state.pt``, the reward
+    normaliser to ``imitation_vecnormalize.pkl``, and the records so far to ``imitation.json``
+    (last), all atomically. So a stopped warm start keeps its last finished round, every round's
+    policy stays available for comparison or averaging, and ``resume=True`` (``train
+    --resume``) goes on from the last round with ``model`` holding its policy. The env state is
+    not saved: a resumed run's env starts again, reseeded with the seed plus the rounds done
+    (:func:`_model_after_last_round`), so its later rounds see other scenes than an unstopped
+    run's, and the two runs differ from the round after the stop on."""
     from envs.experts import make_expert
     from envs.scenarios import scenario_config
     from sb3_mafcoa.imitation import DEFAULT_EXPERT, dagger_warm_start
@@ -259,10 +280,30 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
     if verbose:
         extra = f" {expert_kwargs}" if expert_kwargs else ""
         print(f"[dagger] expert: {name} ({type(expert).__name__}){extra}", flush=True)
+    state = None
+    if resume:
+        try:
+            state = load_dagger_state(run_dir)
+        except CheckpointError as exc:
+            raise ConfigError(str(exc)) from exc
+        old_log = run_dir / "imitation" / "progress.csv"
+        if old_log.is_file():  # SB3's CSV logger would truncate it
+            old_log.rename(old_log.with_name(f"progress.until-round-{len(state.history)}.csv"))
+        if verbose:
+            print(
+                f"[dagger] resuming after round {len(state.history)} of "
+                f"{settings['iterations']} ({len(state.dataset['labels'])} rows)",
+                flush=True,
+            )
     imitation_log = configure(str(run_dir / "imitation"), ["csv"])
     last_round = run_dir / IMITATION_LAST
 
-    def checkpoint(history: list[dict[str, float]]) -> None:
+    def checkpoint(round_state: Any) -> None:
+        history = round_state.history
+        save_dagger_state(round_state, run_dir)
+        normaliser = model.get_vec_normalize_env()
+        if normaliser is not None:
+            atomic_pickle(normaliser, run_dir / IMITATION_VECNORMALIZE)
         atomic_save(model, run_dir / IMITATION_ROUND.format(round=len(history)))
         atomic_save(model, last_round)
         atomic_write_json(history, run_dir / "imitation.json")
@@ -275,6 +316,7 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
             verbose=verbose,
             logger=imitation_log,
             on_round_end=checkpoint,
+            resume=state,
         )
     except KeyboardInterrupt:
         if verbose:
@@ -283,6 +325,19 @@ def warm_start(model: PPO, config: TrainConfig, run_dir: Path, verbose: bool) ->
             print(f"\n[dagger] interrupted; {kept}", flush=True)
         raise
     atomic_save(model, run_dir / "imitation.zip")
+
+
+def _model_after_last_round(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
+    """A fresh model holding the policy of a stopped warm start's last round, on ``env`` with
+    the reward normaliser's statistics of that round and reseeded with the seed plus the rounds
+    done (a run that restarted from the config's seed would see round 1's scenes again)."""
+    stats = run_dir / IMITATION_VECNORMALIZE
+    if config.normalize_reward and stats.is_file():
+        env = VecNormalize.load(str(stats), env.venv)
+    model = build_model(config, env)
+    init_weights(model, run_dir / IMITATION_LAST)
+    model.get_env().seed(config.seed + finished_rounds(run_dir))
+    return model
 
 
 def _imitation_totals(run_dir: Path) -> dict[str, Any]:

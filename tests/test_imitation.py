@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 from typing import Any
@@ -344,8 +345,107 @@ def test_a_stopped_warm_start_keeps_its_last_round(tmp_path, monkeypatch, capsys
     assert rounds == ["imitation_round_1.zip"]
     round_one = PPO.load(run / "checkpoints" / rounds[0], device="cpu").policy.state_dict()
     assert all(torch.equal(round_one[k], finished[k]) for k in kept)
-    with pytest.raises(ConfigError, match=r"after 1 of 3 rounds.*init_from=.*imitation_last.zip"):
-        train(config(3), log_root=tmp_path / "stopped", resume=True, progress_bar=False)
+    # --resume goes on from round 1 with its rows, and finishes the three rounds
+    saved_rows = dict(np.load(run / "checkpoints" / "imitation_dataset.npz"))
+    monkeypatch.setattr(imitation_module, "_rollout", real_rollout)
+    train(config(3), log_root=tmp_path / "stopped", resume=True, progress_bar=False)
+    out = capsys.readouterr().out
+    assert "[dagger] resuming after round 1 of 3 (48 rows)" in out
+    history = json.loads((run / "imitation.json").read_text())
+    assert [h["iteration"] for h in history] == [0, 1, 2]
+    assert [h["dataset_rows"] for h in history] == [48, 96, 144]
+    assert [h["follows"] for h in history] == ["expert", "learner", "learner"]
+    assert (run / "imitation.zip").is_file() and (run / "checkpoints" / "last.zip").is_file()
+    rows = dict(np.load(run / "checkpoints" / "imitation_dataset.npz"))
+    assert all(np.array_equal(rows[k][:48], saved_rows[k]) for k in saved_rows)
+    assert (run / "imitation" / "progress.until-round-1.csv").is_file()
+
+
+def test_resume_names_what_a_stopped_warm_start_lacks(tmp_path, monkeypatch):
+    import sb3_mafcoa.imitation as imitation_module
+
+    settings = "imitation={iterations: 3, steps_per_iteration: 8, epochs: 1}"
+    config = load_config("mafcoa", "formation-3", None, ["n_timesteps=0", *SMALL_RUN, settings])
+    real_rollout, calls = imitation_module._rollout, []
+
+    def stop_in_round_two(*args: Any, **kwargs: Any):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_rollout(*args, **kwargs)
+
+    monkeypatch.setattr(imitation_module, "_rollout", stop_in_round_two)
+    with pytest.raises(KeyboardInterrupt):
+        train(config, log_root=tmp_path, progress_bar=False, verbose=False)
+    monkeypatch.setattr(imitation_module, "_rollout", real_rollout)
+    run = tmp_path / "mafcoa" / "formation-3_1"
+    state = run / "checkpoints" / "imitation_state.pt"
+    # a state file from another round than imitation.json's (a stop while saving)
+    payload = torch.load(state, weights_only=False)
+    torch.save({**payload, "rounds": 2}, state)
+    with pytest.raises(ConfigError, match=r"imitation_state.pt is from round 2.*records 1 rounds"):
+        train(config, log_root=tmp_path, resume=True, progress_bar=False)
+    # a truncated dataset
+    dataset = run / "checkpoints" / "imitation_dataset.npz"
+    torch.save(payload, state)
+    dataset.write_bytes(dataset.read_bytes()[:100])
+    with pytest.raises(ConfigError, match=r"cannot be read"):
+        train(config, log_root=tmp_path, resume=True, progress_bar=False)
+    # no dataset at all (a run from before the dataset was saved)
+    dataset.unlink()
+    with pytest.raises(ConfigError, match=r"after 1 of 3 rounds.*no saved dataset.*init_from="):
+        train(config, log_root=tmp_path, resume=True, progress_bar=False)
+
+
+def test_dagger_goes_on_from_a_saved_state():
+    """Rounds after a restored state add to its rows and continue its records, and the restored
+    random states decide them: whatever the global seeds before the call, the result is the same."""
+    planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
+    first = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+    states: list[Any] = []
+    dagger_warm_start(
+        first,
+        planner,
+        iterations=1,
+        steps_per_iteration=10,
+        verbose=False,
+        on_round_end=lambda s: states.append(copy.deepcopy(s)),
+    )
+    saved = states[0]
+    assert len(saved.dataset["labels"]) == 60
+
+    def resumed(global_seed: int) -> tuple[list[dict], dict, torch.Tensor]:
+        model = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+        model.policy.load_state_dict(first.policy.state_dict())
+        np.random.seed(global_seed)
+        torch.manual_seed(global_seed)
+        ends: list[Any] = []
+        history = dagger_warm_start(
+            model,
+            planner,
+            iterations=3,
+            steps_per_iteration=10,
+            verbose=False,
+            on_round_end=ends.append,
+            resume=copy.deepcopy(saved),
+        )
+        weights = torch.nn.utils.parameters_to_vector(model.policy.parameters())
+        return history, ends[-1].dataset, weights.detach()
+
+    history, rows, weights = resumed(1)
+    assert [h["iteration"] for h in history] == [0, 1, 2]
+    assert history[0] == saved.history[0]
+    assert [h["dataset_rows"] for h in history] == [60, 120, 180]
+    assert all(np.array_equal(rows[k][:60], saved.dataset[k]) for k in saved.dataset)
+    history_again, rows_again, weights_again = resumed(2)
+    assert torch.equal(weights, weights_again)
+    assert np.array_equal(rows["labels"], rows_again["labels"])
+    with pytest.raises(ValueError, match="leaves none to run"):
+        dagger_warm_start(first, planner, iterations=1, verbose=False, resume=saved)
+    broken = copy.deepcopy(saved)
+    broken.dataset["labels"] = broken.dataset["labels"][:30]
+    with pytest.raises(ValueError, match="do not match the 60 rows recorded after round 1"):
+        dagger_warm_start(first, planner, iterations=2, verbose=False, resume=broken)
 
 
 def test_train_imitates_the_chosen_expert(tmp_path, capsys):
