@@ -287,8 +287,14 @@ def warm_start(
         except CheckpointError as exc:
             raise ConfigError(str(exc)) from exc
         old_log = run_dir / "imitation" / "progress.csv"
-        if old_log.is_file():  # SB3's CSV logger would truncate it
-            old_log.rename(old_log.with_name(f"progress.until-round-{len(state.history)}.csv"))
+        if old_log.is_file() and old_log.stat().st_size:  # SB3's CSV logger would truncate it
+            kept, k = old_log.with_name(f"progress.until-round-{len(state.history)}.csv"), 1
+            while kept.exists():  # an earlier resume after the same round
+                kept, k = (
+                    kept.with_name(f"progress.until-round-{len(state.history)}-{k}.csv"),
+                    k + 1,
+                )
+            old_log.rename(kept)
         if verbose:
             print(
                 f"[dagger] resuming after round {len(state.history)} of "
