@@ -58,6 +58,8 @@ IMITATION_DEFAULTS: dict[str, Any] = {
 #: a predicted collision (+100) then weighs like one unit of detour, so the term cannot swamp the
 #: cross-entropy, and it still dwarfs the near-ties (median 0.03, docs/experiments.md E24)
 REGRET_CAP = 1.0
+#: keys of the stored rows that are targets or bookkeeping, not observation
+NON_OBSERVATION_KEYS = ("labels", "targets", "regrets", "rewards", "dones", "returns")
 #: the expert imitated, a name of :data:`envs.experts.EXPERTS` (not an argument of
 #: :func:`dagger_warm_start`, which takes the expert object)
 DEFAULT_EXPERT = "classical"
@@ -284,8 +286,7 @@ def fresh_scores(
         ``fresh_capped``, the share where it is at :data:`REGRET_CAP` (a predicted collision or a
         detour of at least one unit).
     """
-    skip = ("labels", "targets", "regrets", "rewards", "dones", "returns")
-    obs = {k: v.reshape(-1, *v.shape[2:]) for k, v in data.items() if k not in skip}
+    obs = {k: v.reshape(-1, *v.shape[2:]) for k, v in data.items() if k not in NON_OBSERVATION_KEYS}
     chosen = []
     was_training = policy.training
     policy.set_training_mode(False)
@@ -431,11 +432,7 @@ def dagger_warm_start(
                         rows_np, np.repeat(np.random.randint(N_SYMMETRIES, size=len(chunk)), n)
                     )
                 tensors = {k: torch.as_tensor(v, device=policy.device) for k, v in rows_np.items()}
-                batch = {
-                    k: v
-                    for k, v in tensors.items()
-                    if k not in ("labels", "targets", "regrets", "returns")
-                }
+                batch = {k: v for k, v in tensors.items() if k not in NON_OBSERVATION_KEYS}
                 labels = tensors["labels"].long()
                 returns = tensors["returns"]
                 log_probs, values, predicted = _imitation_terms(policy, batch)

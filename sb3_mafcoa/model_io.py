@@ -7,11 +7,14 @@ import os
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.save_util import load_from_zip_file
+
+if TYPE_CHECKING:
+    from sb3_mafcoa.imitation import DaggerState
 
 
 class CheckpointError(ValueError):
@@ -134,7 +137,7 @@ IMITATION_STATE = Path("checkpoints") / "imitation_state.pt"
 IMITATION_VECNORMALIZE = Path("checkpoints") / "imitation_vecnormalize.pkl"
 
 
-def save_dagger_state(state: Any, run_dir: str | Path) -> None:
+def save_dagger_state(state: DaggerState, run_dir: str | Path) -> None:
     """Write a :class:`~sb3_mafcoa.imitation.DaggerState` into ``run_dir`` atomically (the
     dataset as an ``.npz``, the rest with ``torch.save``; the records are ``imitation.json``,
     written by the caller). The dataset goes first and the state file, which names the round,
@@ -163,7 +166,7 @@ def save_dagger_state(state: Any, run_dir: str | Path) -> None:
     )
 
 
-def load_dagger_state(run_dir: str | Path) -> Any:
+def load_dagger_state(run_dir: str | Path) -> DaggerState:
     """The :class:`~sb3_mafcoa.imitation.DaggerState` that :func:`save_dagger_state` wrote,
     with the records of ``imitation.json``; ``CheckpointError`` names what is missing or does
     not match."""

@@ -151,9 +151,7 @@ def train(
         model = _model_after_last_round(config, env, run_dir)
         env = model.get_env()
     elif resume:
-        stats = run_dir / "checkpoints" / "vecnormalize.pkl"
-        if config.normalize_reward and stats.is_file():
-            env = VecNormalize.load(str(stats), env.venv)
+        env = _with_saved_normaliser(env, config, run_dir / "checkpoints" / "vecnormalize.pkl")
         model = PPO.load(run_dir / "checkpoints" / "last.zip", env=env, device="cpu")
         # SB3's CSV logger truncates progress.csv: keep the earlier segment beside it
         old = run_dir / "progress.csv"
@@ -266,7 +264,7 @@ def warm_start(
     run's, and the two runs differ from the round after the stop on."""
     from envs.experts import make_expert
     from envs.scenarios import scenario_config
-    from sb3_mafcoa.imitation import DEFAULT_EXPERT, dagger_warm_start
+    from sb3_mafcoa.imitation import DEFAULT_EXPERT, DaggerState, dagger_warm_start
 
     settings = dict(config.imitation)
     name = settings.pop("expert", DEFAULT_EXPERT)
@@ -304,7 +302,7 @@ def warm_start(
     imitation_log = configure(str(run_dir / "imitation"), ["csv"])
     last_round = run_dir / IMITATION_LAST
 
-    def checkpoint(round_state: Any) -> None:
+    def checkpoint(round_state: DaggerState) -> None:
         history = round_state.history
         save_dagger_state(round_state, run_dir)
         normaliser = model.get_vec_normalize_env()
@@ -333,13 +331,19 @@ def warm_start(
     atomic_save(model, run_dir / "imitation.zip")
 
 
+def _with_saved_normaliser(env: VecEnv, config: TrainConfig, stats: Path) -> VecEnv:
+    """``env`` with the reward normaliser's saved statistics, where the run normalises and
+    they were saved."""
+    if config.normalize_reward and stats.is_file():
+        return VecNormalize.load(str(stats), env.venv)
+    return env
+
+
 def _model_after_last_round(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
     """A fresh model holding the policy of a stopped warm start's last round, on ``env`` with
     the reward normaliser's statistics of that round and reseeded with the seed plus the rounds
     done (a run that restarted from the config's seed would see round 1's scenes again)."""
-    stats = run_dir / IMITATION_VECNORMALIZE
-    if config.normalize_reward and stats.is_file():
-        env = VecNormalize.load(str(stats), env.venv)
+    env = _with_saved_normaliser(env, config, run_dir / IMITATION_VECNORMALIZE)
     model = build_model(config, env)
     init_weights(model, run_dir / IMITATION_LAST)
     model.get_env().seed(config.seed + finished_rounds(run_dir))

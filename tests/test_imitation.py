@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,7 @@ import torch
 import yaml
 from stable_baselines3 import PPO
 
+import sb3_mafcoa.imitation as imitation_module
 from envs.controller import PotentialFieldController
 from envs.formation.symmetry import N_SYMMETRIES, transform_actions, transform_observation
 from envs.planner import LatticePlanner
@@ -312,14 +314,9 @@ def test_train_with_imitation_writes_its_record(tmp_path):
     assert info["agent_steps"] >= 96
 
 
-def test_a_stopped_warm_start_keeps_its_last_round(tmp_path, monkeypatch, capsys):
-    import sb3_mafcoa.imitation as imitation_module
-
-    def config(iterations: int):
-        settings = f"imitation={{iterations: {iterations}, steps_per_iteration: 8, epochs: 1}}"
-        return load_config("mafcoa", "formation-3", None, ["n_timesteps=0", *SMALL_RUN, settings])
-
-    one_round = train(config(1), log_root=tmp_path / "one", progress_bar=False, verbose=False)
+def _stop_in_round_two(monkeypatch) -> Callable:
+    """Make the warm start raise ``KeyboardInterrupt`` when its second round begins; returns
+    the real rollout, to put back with ``monkeypatch.setattr``."""
     real_rollout, calls = imitation_module._rollout, []
 
     def stop_in_round_two(*args: Any, **kwargs: Any):
@@ -329,6 +326,16 @@ def test_a_stopped_warm_start_keeps_its_last_round(tmp_path, monkeypatch, capsys
         return real_rollout(*args, **kwargs)
 
     monkeypatch.setattr(imitation_module, "_rollout", stop_in_round_two)
+    return real_rollout
+
+
+def test_a_stopped_warm_start_keeps_its_last_round(tmp_path, monkeypatch, capsys):
+    def config(iterations: int):
+        settings = f"imitation={{iterations: {iterations}, steps_per_iteration: 8, epochs: 1}}"
+        return load_config("mafcoa", "formation-3", None, ["n_timesteps=0", *SMALL_RUN, settings])
+
+    one_round = train(config(1), log_root=tmp_path / "one", progress_bar=False, verbose=False)
+    real_rollout = _stop_in_round_two(monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         train(config(3), log_root=tmp_path / "stopped", progress_bar=False, verbose=True)
     run = tmp_path / "stopped" / "mafcoa" / "formation-3_1"
@@ -362,19 +369,9 @@ def test_a_stopped_warm_start_keeps_its_last_round(tmp_path, monkeypatch, capsys
 
 
 def test_resume_names_what_a_stopped_warm_start_lacks(tmp_path, monkeypatch):
-    import sb3_mafcoa.imitation as imitation_module
-
     settings = "imitation={iterations: 3, steps_per_iteration: 8, epochs: 1}"
     config = load_config("mafcoa", "formation-3", None, ["n_timesteps=0", *SMALL_RUN, settings])
-    real_rollout, calls = imitation_module._rollout, []
-
-    def stop_in_round_two(*args: Any, **kwargs: Any):
-        calls.append(1)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real_rollout(*args, **kwargs)
-
-    monkeypatch.setattr(imitation_module, "_rollout", stop_in_round_two)
+    real_rollout = _stop_in_round_two(monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         train(config, log_root=tmp_path, progress_bar=False, verbose=False)
     monkeypatch.setattr(imitation_module, "_rollout", real_rollout)
