@@ -308,6 +308,70 @@ def fresh_scores(
     return scores
 
 
+def fit_rows(
+    policy: ActorCriticPolicy,
+    optimizer: torch.optim.Optimizer,
+    rows: dict[str, np.ndarray],
+    n: int,
+    epochs: int,
+    batch_size: int,
+    soft_labels: float = 0.0,
+    regret_weight: float = 0.0,
+    value_coef: float = 0.5,
+    augment_symmetries: bool = False,
+) -> tuple[float, float]:
+    """Fit ``policy`` to stored rows with the DAgger loss (one DAgger round's fit).
+
+    :param policy: the policy trained (its training mode is restored to eval afterwards).
+    :param optimizer: the optimiser over its parameters, at the step size wanted.
+    :param rows: observations and ``labels``, ``returns`` (and ``targets`` with ``soft_labels``,
+        ``regrets`` with ``regret_weight``), leading dim rows, whole teams of ``n`` consecutive
+        rows.
+    :param n: agents per team; minibatches hold whole teams.
+    :param epochs: passes over ``rows``.
+    :param batch_size: rows per minibatch, rounded down to whole teams.
+    :param soft_labels: 0: cross-entropy on ``labels``; > 0: on the soft ``targets``.
+    :param regret_weight: weight of the expected clipped regret (needs ``regrets``).
+    :param value_coef: weight of the value regression on ``returns``.
+    :param augment_symmetries: show each team through a random one of the arena's symmetries.
+    :return: the mean loss and the accuracy of the policy's modes, over all minibatches.
+    """
+    per_batch = max(1, batch_size // n)
+    policy.set_training_mode(True)
+    losses, correct, seen = [], 0, 0
+    for _ in range(epochs):
+        teams = np.random.permutation(len(rows["labels"]) // n)
+        for s in range(0, len(teams), per_batch):
+            chunk = teams[s : s + per_batch]
+            idx = (chunk[:, None] * n + np.arange(n)[None]).ravel()
+            rows_np = {k: v[idx] for k, v in rows.items()}
+            if augment_symmetries:
+                rows_np = _augmented(
+                    rows_np, np.repeat(np.random.randint(N_SYMMETRIES, size=len(chunk)), n)
+                )
+            tensors = {k: torch.as_tensor(v, device=policy.device) for k, v in rows_np.items()}
+            batch = {k: v for k, v in tensors.items() if k not in NON_OBSERVATION_KEYS}
+            labels = tensors["labels"].long()
+            log_probs, values, predicted = _imitation_terms(policy, batch)
+            if soft_labels > 0:
+                imitation_loss = -(tensors["targets"] * log_probs).sum(dim=-1).mean()
+            else:
+                imitation_loss = -log_probs.gather(1, labels[:, None]).mean()
+            if regret_weight > 0:
+                expected_regret = (log_probs.exp() * tensors["regrets"]).sum(dim=-1).mean()
+                imitation_loss = imitation_loss + regret_weight * expected_regret
+            value_loss = torch.nn.functional.mse_loss(values, tensors["returns"])
+            loss = imitation_loss + value_coef * value_loss
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+            correct += int((predicted == labels).sum())
+            seen += len(labels)
+    policy.set_training_mode(False)
+    return float(np.mean(losses)), correct / max(seen, 1)
+
+
 def dagger_warm_start(
     model: PPO,
     expert: Any,
@@ -372,7 +436,6 @@ def dagger_warm_start(
         raise ValueError("dagger_warm_start needs a model with an env")
     n = int(env.observation_space["adjacency"].shape[0])
     rows = env.num_envs
-    teams = rows // n
     if augment_symmetries:
         check_layout(env.observation_space)
     gamma = float(model.gamma)
@@ -414,51 +477,26 @@ def dagger_warm_start(
             dataset.setdefault(k, []).append(v.reshape(-1, *v.shape[2:]))
         flat = {k: np.concatenate(v) for k, v in dataset.items()}
         dataset = {k: [v] for k, v in flat.items()}  # one array per key, not one per round
-        total_steps = len(flat["labels"]) // rows
-        per_batch = max(1, batch_size // n)
         for group in optimizer.param_groups:
             group["lr"] = learning_rates[it]
-        policy.set_training_mode(True)
-        losses, correct, seen = [], 0, 0
-        for _ in range(epochs):
-            # row index = step * rows + team * n + agent: shuffle (step, team) pairs
-            pairs = np.random.permutation(total_steps * teams)
-            for s in range(0, len(pairs), per_batch):
-                chunk = pairs[s : s + per_batch]
-                idx = (chunk[:, None] * n + np.arange(n)[None]).ravel()
-                rows_np = {k: v[idx] for k, v in flat.items()}
-                if augment_symmetries:
-                    rows_np = _augmented(
-                        rows_np, np.repeat(np.random.randint(N_SYMMETRIES, size=len(chunk)), n)
-                    )
-                tensors = {k: torch.as_tensor(v, device=policy.device) for k, v in rows_np.items()}
-                batch = {k: v for k, v in tensors.items() if k not in NON_OBSERVATION_KEYS}
-                labels = tensors["labels"].long()
-                returns = tensors["returns"]
-                log_probs, values, predicted = _imitation_terms(policy, batch)
-                if soft_labels > 0:
-                    imitation_loss = -(tensors["targets"] * log_probs).sum(dim=-1).mean()
-                else:
-                    imitation_loss = -log_probs.gather(1, labels[:, None]).mean()
-                if regret_weight > 0:
-                    regrets = tensors["regrets"]
-                    expected_regret = (log_probs.exp() * regrets).sum(dim=-1).mean()
-                    imitation_loss = imitation_loss + regret_weight * expected_regret
-                value_loss = torch.nn.functional.mse_loss(values, returns)
-                loss = imitation_loss + value_coef * value_loss
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-                losses.append(loss.item())
-                correct += int((predicted == labels).sum())
-                seen += len(labels)
-        policy.set_training_mode(False)
+        loss, accuracy = fit_rows(
+            policy,
+            optimizer,
+            flat,
+            n,
+            epochs,
+            batch_size,
+            soft_labels=soft_labels,
+            regret_weight=regret_weight,
+            value_coef=value_coef,
+            augment_symmetries=augment_symmetries,
+        )
         record = {
             "iteration": it,
             "agent_steps": agent_steps,
             "dataset_rows": len(flat["labels"]),
-            "loss": float(np.mean(losses)),
-            "accuracy": correct / max(seen, 1),
+            "loss": loss,
+            "accuracy": accuracy,
             "learning_rate": learning_rates[it],
             "episodes": len(episodes) // n,
             "rollout_success": float(np.mean([e["success"] for e in episodes]))

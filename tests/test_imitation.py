@@ -28,6 +28,7 @@ from sb3_mafcoa.imitation import (
     clipped_regrets,
     dagger_warm_start,
     discounted_returns,
+    fit_rows,
     fresh_scores,
     imitation_settings,
     round_learning_rates,
@@ -662,3 +663,32 @@ def test_fresh_scores_score_the_policy_before_its_fit():
     )
     assert {k: history[0][k] for k in expected} == pytest.approx(expected)
     assert fresh_scores(model.policy, data, n=3) != pytest.approx(expected)  # the fit moved it
+
+
+def test_fit_rows_fits_stored_rows_in_whole_teams(monkeypatch):
+    """``fit_rows`` (one round's fit, reused on stored rows by scripts/probes/offline_fit.py)
+    lowers the loss on rows gathered earlier, and every minibatch holds whole teams in order."""
+    planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
+    model = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+    twin = make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3)
+    _, data, _ = _rollout(model, planner, twin, twin.reset(), 20, True, 0.05, regrets=True)
+    data["returns"] = discounted_returns(data.pop("rewards"), data.pop("dones"), 0.99)
+    rows = {k: v.reshape(-1, *v.shape[2:]) for k, v in data.items()}
+    seen: list[np.ndarray] = []
+    original = imitation_module._imitation_terms
+
+    def recording(policy, obs):
+        seen.append(obs["agent_index"].numpy().ravel())
+        return original(policy, obs)
+
+    monkeypatch.setattr(imitation_module, "_imitation_terms", recording)
+    optimizer = torch.optim.Adam(model.policy.parameters(), lr=1e-2)
+    settings = {"soft_labels": 0.05, "regret_weight": 1.0}
+    first, _ = fit_rows(model.policy, optimizer, rows, 3, 1, 20, **settings)
+    last, accuracy = fit_rows(model.policy, optimizer, rows, 3, 8, 20, **settings)
+    assert last < first
+    assert 0.0 <= accuracy <= 1.0
+    assert len(seen) == 9 * 7  # 40 teams in batches of 6 (20 rows rounded down), 9 epochs
+    for agents in seen:
+        np.testing.assert_array_equal(agents, np.tile(np.arange(3), len(agents) // 3))
+    assert not model.policy.training

@@ -1,0 +1,164 @@
+"""Probe: can a student fit the planner's choices better offline, on a stopped DAgger run's own rows?
+(docs/experiments.md, fourteenth-session probe P12.)
+
+A DAgger run keeps every row it gathered (``checkpoints/imitation_dataset.npz``) and the policy
+after each round (``checkpoints/imitation_round_<k>.zip``). This probe starts from round ``k``'s
+policy, fits it further on the rows of rounds ``1..k`` only (the ones that policy was fitted on),
+and scores it every ``--eval-every`` epochs with :func:`~sb3_mafcoa.imitation.fresh_scores` on
+two sets:
+
+* ``train``: a fixed sample of those rows (how well the student fits what it has seen);
+* ``held``: the rows of round ``k + 1`` (the states round ``k``'s policy visited, never fitted).
+
+The score that matters is ``capped``: the share of rows where the student's most likely action has
+a clipped regret of 1 (a predicted collision or a detour of a unit or more).
+
+Arms differ from the run's own loss by one setting each: ``--regret-weight``, ``--epochs``,
+``--learning-rate``, ``--pi-arch`` (a wider or deeper actor head: the extractor, critic and
+value weights are copied and the new head starts from random weights), or ``--scratch`` with
+``--policy-kwargs`` (a student of another size from random weights, fitted on the same rows). ``--save`` writes the
+final student as a PPO zip for ``python -m sb3_mafcoa evaluate``.
+
+    python scripts/probes/offline_fit.py --run-dir logs/exp_bigrounds_s8/mafcoa/obstacles-3_1 \\
+        --round 3 --epochs 10 --pi-arch 256,256 --save logs/probes/p12_head.zip
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from sb3_mafcoa.config import TrainConfig
+from sb3_mafcoa.imitation import fit_rows, fresh_scores, imitation_settings
+from sb3_mafcoa.model_io import IMITATION_DATASET, atomic_save
+from sb3_mafcoa.training import build_env, build_model
+
+TRAIN_SAMPLE = 72_000
+
+
+def round_slices(run_dir: Path) -> list[slice]:
+    """The rows each finished round added, from ``imitation.json``."""
+    bounds = [0] + [h["dataset_rows"] for h in json.loads((run_dir / "imitation.json").read_text())]
+    return [slice(a, b) for a, b in zip(bounds, bounds[1:])]
+
+
+def copy_matching(model, checkpoint: Path) -> list[str]:
+    """Copy the checkpoint's policy weights whose names and shapes match; return the others."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    _, params, _ = load_from_zip_file(checkpoint, device="cpu")
+    source, target = params["policy"], model.policy.state_dict()
+    fresh = [k for k, v in target.items() if k not in source or source[k].shape != v.shape]
+    target.update({k: v for k, v in source.items() if k in target and k not in fresh})
+    model.policy.load_state_dict(target)
+    return fresh
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run-dir", type=Path, required=True)
+    parser.add_argument("--round", type=int, required=True, help="start from this round's policy")
+    parser.add_argument("--epochs", type=int, default=10)
+    parser.add_argument("--eval-every", type=int, default=2)
+    parser.add_argument("--learning-rate", type=float, default=None, help="default: the run's")
+    parser.add_argument("--regret-weight", type=float, default=None, help="default: the run's")
+    parser.add_argument("--pi-arch", default=None, help="actor head sizes, e.g. 256,256")
+    parser.add_argument(
+        "--policy-kwargs",
+        default=None,
+        help="YAML mapping merged into the run's policy_kwargs (one level deep), e.g. "
+        "'{features_extractor_kwargs: {embed_dim: 128}}'",
+    )
+    parser.add_argument(
+        "--scratch", action="store_true", help="start from random weights, not round k's policy"
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--save", type=Path, default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+
+    data = yaml.safe_load((args.run_dir / "config.yml").read_text())
+    config = TrainConfig(**data)
+    imitation = imitation_settings(config.imitation)
+    if args.pi_arch:
+        net_arch = dict(config.policy_kwargs.get("net_arch", {}))
+        net_arch["pi"] = [int(x) for x in args.pi_arch.split(",")]
+        config.policy_kwargs = {**config.policy_kwargs, "net_arch": net_arch}
+    if args.policy_kwargs:
+        merged = dict(config.policy_kwargs)
+        for key, value in yaml.safe_load(args.policy_kwargs).items():
+            merged[key] = {**merged.get(key, {}), **value} if isinstance(value, dict) else value
+        config.policy_kwargs = merged
+    n = int(config.scenario.split("-")[-1])
+    slices = round_slices(args.run_dir)
+    if not 1 <= args.round < len(slices):
+        raise SystemExit(f"--round must be 1..{len(slices) - 1}: round k+1's rows are held out")
+
+    model = build_model(config, build_env(config))
+    if args.scratch:
+        print(f"[p12] start from random weights; policy_kwargs {config.policy_kwargs}", flush=True)
+    else:
+        start = args.run_dir / "checkpoints" / f"imitation_round_{args.round}.zip"
+        fresh_keys = copy_matching(model, start)
+        print(f"[p12] start {start}; new weights: {fresh_keys or 'none'}", flush=True)
+    params = sum(p.numel() for p in model.policy.parameters())
+    print(f"[p12] {params} policy parameters", flush=True)
+
+    with np.load(args.run_dir / IMITATION_DATASET) as stored:
+        rows = {k: stored[k] for k in stored.files}
+    train = {k: v[: slices[args.round - 1].stop] for k, v in rows.items()}
+    held = {k: v[slices[args.round]] for k, v in rows.items()}
+    teams = np.random.default_rng(args.seed).choice(
+        len(train["labels"]) // n, min(TRAIN_SAMPLE, len(train["labels"])) // n, replace=False
+    )
+    sample_idx = (np.sort(teams)[:, None] * n + np.arange(n)).ravel()
+    train_sample = {k: v[sample_idx] for k, v in train.items()}
+
+    def score(epoch: int, seconds: float) -> None:
+        parts = []
+        for name, rows_ in (("train", train_sample), ("held", held)):
+            s = fresh_scores(model.policy, {k: v[None] for k, v in rows_.items()}, n)
+            parts.append(
+                f"{name} acc {s['fresh_accuracy']:.4f} regret {s['fresh_regret']:.4f} "
+                f"capped {s['fresh_capped']:.5f}"
+            )
+        print(f"[p12] epoch {epoch}: " + " | ".join(parts) + f" ({seconds:.0f}s)", flush=True)
+
+    lr = args.learning_rate if args.learning_rate is not None else imitation["learning_rate"]
+    regret_weight = (
+        args.regret_weight if args.regret_weight is not None else imitation["regret_weight"]
+    )
+    optimizer = torch.optim.Adam(model.policy.parameters(), lr=lr)
+    t0 = time.perf_counter()
+    score(0, 0.0)
+    for epoch in range(1, args.epochs + 1):
+        loss, acc = fit_rows(
+            model.policy,
+            optimizer,
+            train,
+            n,
+            epochs=1,
+            batch_size=imitation["batch_size"],
+            soft_labels=imitation["soft_labels"],
+            regret_weight=regret_weight,
+            value_coef=imitation["value_coef"],
+            augment_symmetries=imitation["augment_symmetries"],
+        )
+        print(f"[p12] epoch {epoch}: loss {loss:.4f}, fitted accuracy {acc:.4f}", flush=True)
+        if epoch % args.eval_every == 0 or epoch == args.epochs:
+            score(epoch, time.perf_counter() - t0)
+    if args.save:
+        atomic_save(model, args.save)
+        print(f"[p12] saved {args.save}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
