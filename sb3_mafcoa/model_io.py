@@ -130,6 +130,13 @@ def finished_rounds(run_dir: str | Path) -> int:
     return len(json.loads(path.read_text())) if path.is_file() else 0
 
 
+def round_row_slices(run_dir: str | Path) -> list[slice]:
+    """The rows of :data:`IMITATION_DATASET` that each recorded DAgger round added, in order."""
+    history = json.loads((Path(run_dir) / "imitation.json").read_text())
+    bounds = [0] + [h["dataset_rows"] for h in history]
+    return [slice(a, b) for a, b in zip(bounds, bounds[1:])]
+
+
 #: a DAgger warm start's rows so far and its optimiser and random states, to go on after a stop
 IMITATION_DATASET = Path("checkpoints") / "imitation_dataset.npz"
 IMITATION_STATE = Path("checkpoints") / "imitation_state.pt"

@@ -23,6 +23,7 @@ from sb3_mafcoa import MAFCOAPolicy, make_vec_env
 from sb3_mafcoa.buffers import TeamRolloutBuffer
 from sb3_mafcoa.config import ConfigError, load_config
 from sb3_mafcoa.imitation import (
+    NON_OBSERVATION_KEYS,
     REGRET_CAP,
     _rollout,
     clipped_regrets,
@@ -105,9 +106,7 @@ def _small_model(env) -> PPO:
 
 def _expert_nll(model: PPO, expert: PotentialFieldController, data: dict) -> float:
     """Mean negative log-likelihood of the expert's labels under the policy."""
-    obs = {
-        k: torch.as_tensor(v) for k, v in data.items() if k not in ("labels", "rewards", "dones")
-    }
+    obs = {k: torch.as_tensor(v) for k, v in data.items() if k not in NON_OBSERVATION_KEYS}
     with torch.no_grad():
         log_prob = model.policy.get_distribution(obs).log_prob(torch.as_tensor(data["labels"]))
     return float(-log_prob.mean())
@@ -182,8 +181,7 @@ def _planner_held_out(start: PPO, planner: LatticePlanner, steps: int, **data: b
 
 def _observations(rows: dict) -> dict[str, torch.Tensor]:
     """The observation keys of flattened rollout rows, as tensors."""
-    extra = ("labels", "targets", "regrets", "rewards", "dones")
-    return {k: torch.as_tensor(v) for k, v in rows.items() if k not in extra}
+    return {k: torch.as_tensor(v) for k, v in rows.items() if k not in NON_OBSERVATION_KEYS}
 
 
 def _warm_started_copy(start: PPO, planner: LatticePlanner, **dagger: Any) -> PPO:

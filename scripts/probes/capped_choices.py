@@ -22,7 +22,6 @@ A *capped choice* is an agent-step where the student's most likely action has a 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +32,7 @@ from stable_baselines3 import PPO
 from envs.planner import LatticePlanner
 from envs.scenarios import scenario_config
 from sb3_mafcoa.imitation import NON_OBSERVATION_KEYS, REGRET_CAP, clipped_regrets
-from sb3_mafcoa.model_io import IMITATION_DATASET
+from sb3_mafcoa.model_io import IMITATION_DATASET, round_row_slices
 
 BATCH = 768
 
@@ -60,21 +59,19 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     config = yaml.safe_load((args.run_dir / "config.yml").read_text())
-    n = int(config["scenario"].split("-")[-1])
-    history = json.loads((args.run_dir / "imitation.json").read_text())
-    bounds = [0] + [h["dataset_rows"] for h in history]
+    slices = round_row_slices(args.run_dir)
     model = PPO.load(args.model, device="cpu")
+    n = int(model.observation_space["adjacency"].shape[0])
     with np.load(args.run_dir / IMITATION_DATASET) as stored:
         dataset = {k: stored[k] for k in stored.files}
 
-    for k, (lo, hi) in enumerate(zip(bounds, bounds[1:]), start=1):
-        rows = {key: v[lo:hi] for key, v in dataset.items()}
+    for k, part in enumerate(slices, start=1):
+        rows = {key: v[part] for key, v in dataset.items()}
         modes, _ = modes_and_probs(model, rows)
         capped = rows["regrets"][np.arange(len(modes)), modes] >= REGRET_CAP
-        print(f"round {k} rows ({hi - lo}): capped share {capped.mean():.5f}")
+        print(f"round {k} rows ({len(modes)}): capped share {capped.mean():.5f}")
 
-    lo, hi = bounds[args.round - 1], bounds[args.round]
-    rows = {key: v[lo:hi] for key, v in dataset.items()}
+    rows = {key: v[slices[args.round - 1]] for key, v in dataset.items()}
     modes, probs = modes_and_probs(model, rows)
     idx = np.arange(len(modes))
     capped = np.flatnonzero(rows["regrets"][idx, modes] >= REGRET_CAP)

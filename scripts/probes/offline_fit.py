@@ -26,7 +26,6 @@ final student as a PPO zip for ``python -m sb3_mafcoa evaluate``.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -36,16 +35,10 @@ import yaml
 
 from sb3_mafcoa.config import TrainConfig
 from sb3_mafcoa.imitation import fit_rows, fresh_scores, imitation_settings
-from sb3_mafcoa.model_io import IMITATION_DATASET, atomic_save
+from sb3_mafcoa.model_io import IMITATION_DATASET, IMITATION_ROUND, atomic_save, round_row_slices
 from sb3_mafcoa.training import build_env, build_model
 
 TRAIN_SAMPLE = 72_000
-
-
-def round_slices(run_dir: Path) -> list[slice]:
-    """The rows each finished round added, from ``imitation.json``."""
-    bounds = [0] + [h["dataset_rows"] for h in json.loads((run_dir / "imitation.json").read_text())]
-    return [slice(a, b) for a, b in zip(bounds, bounds[1:])]
 
 
 def copy_matching(model, checkpoint: Path) -> list[str]:
@@ -97,16 +90,16 @@ def main() -> None:
         for key, value in yaml.safe_load(args.policy_kwargs).items():
             merged[key] = {**merged.get(key, {}), **value} if isinstance(value, dict) else value
         config.policy_kwargs = merged
-    n = int(config.scenario.split("-")[-1])
-    slices = round_slices(args.run_dir)
+    slices = round_row_slices(args.run_dir)
     if not 1 <= args.round < len(slices):
         raise SystemExit(f"--round must be 1..{len(slices) - 1}: round k+1's rows are held out")
 
     model = build_model(config, build_env(config))
+    n = int(model.observation_space["adjacency"].shape[0])
     if args.scratch:
         print(f"[p12] start from random weights; policy_kwargs {config.policy_kwargs}", flush=True)
     else:
-        start = args.run_dir / "checkpoints" / f"imitation_round_{args.round}.zip"
+        start = args.run_dir / IMITATION_ROUND.format(round=args.round)
         fresh_keys = copy_matching(model, start)
         print(f"[p12] start {start}; new weights: {fresh_keys or 'none'}", flush=True)
     params = sum(p.numel() for p in model.policy.parameters())
