@@ -54,6 +54,17 @@ def atomic_write_json(obj: Any, path: str | Path) -> Path:
     )
 
 
+def atomic_torch_save(obj: Any, path: str | Path) -> Path:
+    """``torch.save(obj)`` through a temporary file and a rename."""
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return _replace_atomically(
+        path, path.with_name(f".{path.name}.tmp"), lambda t: torch.save(obj, t)
+    )
+
+
 def checkpoint_spaces(path: str | Path) -> tuple[spaces.Space, spaces.Space]:
     """The observation and action spaces stored in a checkpoint (clear errors if it is bad)."""
     path = Path(path)
@@ -150,7 +161,6 @@ def save_dagger_state(state: DaggerState, run_dir: str | Path) -> None:
     written by the caller). The dataset goes first and the state file, which names the round,
     last, so a crash between the two is caught by :func:`load_dagger_state`."""
     import numpy as np
-    import torch
 
     run_dir = Path(run_dir)
     dataset = run_dir / IMITATION_DATASET
@@ -167,10 +177,7 @@ def save_dagger_state(state: DaggerState, run_dir: str | Path) -> None:
         "numpy_rng": state.numpy_rng,
         "torch_rng": state.torch_rng,
     }
-    target = run_dir / IMITATION_STATE
-    _replace_atomically(
-        target, target.with_name(f".{target.name}.tmp"), lambda t: torch.save(payload, t)
-    )
+    atomic_torch_save(payload, run_dir / IMITATION_STATE)
 
 
 def load_dagger_state(run_dir: str | Path) -> DaggerState:

@@ -17,7 +17,9 @@ Arms differ from the run's own loss by one setting each: ``--regret-weight``, ``
 ``--learning-rate``, ``--pi-arch`` (a wider or deeper actor head: the extractor, critic and
 value weights are copied and the new head starts from random weights), or ``--scratch`` with
 ``--policy-kwargs`` (a student of another size from random weights, fitted on the same rows). ``--save`` writes the
-final student as a PPO zip for ``python -m sb3_mafcoa evaluate``.
+final student as a PPO zip for ``python -m sb3_mafcoa evaluate``. ``--state`` keeps the fit's
+weights, optimiser, random states and epoch at every score (written atomically); run the same
+command again and it goes on from there, so a long fit can span sessions.
 
     python scripts/probes/offline_fit.py --run-dir logs/exp_bigrounds_s8/mafcoa/obstacles-3_1 \\
         --round 3 --epochs 10 --pi-arch 256,256 --save logs/probes/p12_head.zip
@@ -35,7 +37,13 @@ import yaml
 
 from sb3_mafcoa.config import TrainConfig
 from sb3_mafcoa.imitation import fit_rows, fresh_scores, imitation_settings
-from sb3_mafcoa.model_io import IMITATION_DATASET, IMITATION_ROUND, atomic_save, round_row_slices
+from sb3_mafcoa.model_io import (
+    IMITATION_DATASET,
+    IMITATION_ROUND,
+    atomic_save,
+    atomic_torch_save,
+    round_row_slices,
+)
 from sb3_mafcoa.training import build_env, build_model
 
 TRAIN_SAMPLE = 72_000
@@ -51,6 +59,17 @@ def copy_matching(model, checkpoint: Path) -> list[str]:
     target.update({k: v for k, v in source.items() if k in target and k not in fresh})
     model.policy.load_state_dict(target)
     return fresh
+
+
+#: the arguments a ``--state`` file must share with the command that goes on from it
+STATE_ARGS = (
+    "run_dir", "round", "learning_rate", "regret_weight", "pi_arch",
+    "policy_kwargs", "scratch", "seed", "eval_every",
+)  # fmt: skip
+
+
+def state_signature(args: argparse.Namespace) -> dict[str, str]:
+    return {k: str(getattr(args, k)) for k in STATE_ARGS}
 
 
 def main() -> None:
@@ -73,6 +92,12 @@ def main() -> None:
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--save", type=Path, default=None)
+    parser.add_argument(
+        "--state",
+        type=Path,
+        default=None,
+        help="keep the fit's state here at every score; if the file exists, go on from it",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     np.random.seed(args.seed)
@@ -130,9 +155,22 @@ def main() -> None:
         args.regret_weight if args.regret_weight is not None else imitation["regret_weight"]
     )
     optimizer = torch.optim.Adam(model.policy.parameters(), lr=lr)
+    done = 0
+    if args.state and args.state.is_file():
+        state = torch.load(args.state, weights_only=False)
+        if state["signature"] != state_signature(args):
+            changed = [k for k in STATE_ARGS if state["signature"].get(k) != str(getattr(args, k))]
+            raise SystemExit(f"{args.state} is from another fit: {', '.join(changed)} differ")
+        model.policy.load_state_dict(state["policy"])
+        optimizer.load_state_dict(state["optimizer"])
+        np.random.set_state(state["numpy_rng"])
+        torch.set_rng_state(state["torch_rng"])
+        done = state["epoch"]
+        print(f"[p12] go on from {args.state} after epoch {done}", flush=True)
     t0 = time.perf_counter()
-    score(0, 0.0)
-    for epoch in range(1, args.epochs + 1):
+    if done == 0:
+        score(0, 0.0)
+    for epoch in range(done + 1, args.epochs + 1):
         loss, acc = fit_rows(
             model.policy,
             optimizer,
@@ -148,6 +186,18 @@ def main() -> None:
         print(f"[p12] epoch {epoch}: loss {loss:.4f}, fitted accuracy {acc:.4f}", flush=True)
         if epoch % args.eval_every == 0 or epoch == args.epochs:
             score(epoch, time.perf_counter() - t0)
+            if args.state:
+                atomic_torch_save(
+                    {
+                        "signature": state_signature(args),
+                        "epoch": epoch,
+                        "policy": model.policy.state_dict(),
+                        "optimizer": optimizer.state_dict(),
+                        "numpy_rng": np.random.get_state(),
+                        "torch_rng": torch.get_rng_state(),
+                    },
+                    args.state,
+                )
     if args.save:
         atomic_save(model, args.save)
         print(f"[p12] saved {args.save}", flush=True)
