@@ -158,8 +158,11 @@ def main() -> None:
     done = 0
     if args.state and args.state.is_file():
         state = torch.load(args.state, weights_only=False)
-        if state["signature"] != state_signature(args):
-            changed = [k for k in STATE_ARGS if state["signature"].get(k) != str(getattr(args, k))]
+        stored, current = state["signature"], state_signature(args)
+        changed = sorted(
+            k for k in stored.keys() | current.keys() if stored.get(k) != current.get(k)
+        )
+        if changed:
             raise SystemExit(f"{args.state} is from another fit: {', '.join(changed)} differ")
         model.policy.load_state_dict(state["policy"])
         optimizer.load_state_dict(state["optimizer"])
