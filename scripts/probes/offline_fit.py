@@ -16,10 +16,12 @@ a clipped regret of 1 (a predicted collision or a detour of a unit or more).
 Arms differ from the run's own loss by one setting each: ``--regret-weight``, ``--epochs``,
 ``--learning-rate``, ``--pi-arch`` (a wider or deeper actor head: the extractor, critic and
 value weights are copied and the new head starts from random weights), or ``--scratch`` with
-``--policy-kwargs`` (a student of another size from random weights, fitted on the same rows). ``--save`` writes the
-final student as a PPO zip for ``python -m sb3_mafcoa evaluate``. ``--state`` keeps the fit's
-weights, optimiser, random states and epoch at every score (written atomically); run the same
-command again and it goes on from there, so a long fit can span sessions.
+``--policy-kwargs`` (a student of another size from random weights, fitted on the same rows).
+
+``--save`` writes the student as a PPO zip for ``python -m sb3_mafcoa evaluate`` at every score
+(the last one is the final student). ``--state`` keeps the fit's weights, optimiser, random
+states and epoch at every score (written atomically); run the same command again and it goes on
+from there, so a long fit can span sessions.
 
     python scripts/probes/offline_fit.py --run-dir logs/exp_bigrounds_s8/mafcoa/obstacles-3_1 \\
         --round 3 --epochs 10 --pi-arch 256,256 --save logs/probes/p12_head.zip
@@ -189,6 +191,8 @@ def main() -> None:
         print(f"[p12] epoch {epoch}: loss {loss:.4f}, fitted accuracy {acc:.4f}", flush=True)
         if epoch % args.eval_every == 0 or epoch == args.epochs:
             score(epoch, time.perf_counter() - t0)
+            if args.save:
+                atomic_save(model, args.save)
             if args.state:
                 atomic_torch_save(
                     {
@@ -202,7 +206,6 @@ def main() -> None:
                     args.state,
                 )
     if args.save:
-        atomic_save(model, args.save)
         print(f"[p12] saved {args.save}", flush=True)
 
 
