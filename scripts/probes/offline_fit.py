@@ -16,7 +16,8 @@ a clipped regret of 1 (a predicted collision or a detour of a unit or more).
 Arms differ from the run's own loss by one setting each: ``--regret-weight``, ``--epochs``,
 ``--learning-rate``, ``--pi-arch`` (a wider or deeper actor head: the extractor, critic and
 value weights are copied and the new head starts from random weights), or ``--scratch`` with
-``--policy-kwargs`` (a student of another size from random weights, fitted on the same rows).
+``--policy-kwargs`` (a student of another size from random weights, fitted on the same rows), or
+``--start ZIP`` (another fit's student, e.g. to go on at a lower ``--learning-rate``).
 
 ``--save`` writes the student as a PPO zip for ``python -m sb3_mafcoa evaluate`` at every score
 (the last one is the final student). ``--state`` keeps the fit's weights, optimiser, random
@@ -66,7 +67,7 @@ def copy_matching(model, checkpoint: Path) -> list[str]:
 #: the arguments a ``--state`` file must share with the command that goes on from it
 STATE_ARGS = (
     "run_dir", "round", "learning_rate", "regret_weight", "pi_arch",
-    "policy_kwargs", "scratch", "seed", "eval_every",
+    "policy_kwargs", "scratch", "start", "seed", "eval_every",
 )  # fmt: skip
 
 
@@ -91,6 +92,13 @@ def main() -> None:
     )
     parser.add_argument(
         "--scratch", action="store_true", help="start from random weights, not round k's policy"
+    )
+    parser.add_argument(
+        "--start",
+        type=Path,
+        default=None,
+        help="start from this zip's matching weights, not round k's policy (e.g. another fit's "
+        "--save, with its --policy-kwargs)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--save", type=Path, default=None)
@@ -123,10 +131,12 @@ def main() -> None:
 
     model = build_model(config, build_env(config))
     n = int(model.observation_space["adjacency"].shape[0])
+    if args.scratch and args.start:
+        raise SystemExit("--scratch and --start exclude each other")
     if args.scratch:
         print(f"[p12] start from random weights; policy_kwargs {config.policy_kwargs}", flush=True)
     else:
-        start = args.run_dir / IMITATION_ROUND.format(round=args.round)
+        start = args.start or args.run_dir / IMITATION_ROUND.format(round=args.round)
         fresh_keys = copy_matching(model, start)
         print(f"[p12] start {start}; new weights: {fresh_keys or 'none'}", flush=True)
     params = sum(p.numel() for p in model.policy.parameters())
@@ -161,8 +171,9 @@ def main() -> None:
     if args.state and args.state.is_file():
         state = torch.load(args.state, weights_only=False)
         stored, current = state["signature"], state_signature(args)
+        # an argument added after the state file was written counts as left at its default, None
         changed = sorted(
-            k for k in stored.keys() | current.keys() if stored.get(k) != current.get(k)
+            k for k in stored.keys() | current.keys() if stored.get(k, "None") != current.get(k)
         )
         if changed:
             raise SystemExit(f"{args.state} is from another fit: {', '.join(changed)} differ")
