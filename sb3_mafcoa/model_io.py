@@ -23,8 +23,13 @@ class CheckpointError(ValueError):
 
 def _replace_atomically(path: Path, tmp: Path, write: Callable[[Path], object]) -> Path:
     """``write(tmp)`` beside ``path``, then rename it over ``path``: a crash or Ctrl-C never
-    leaves a half-written file in place of the last good one."""
-    write(tmp)
+    leaves a half-written file in place of the last good one (a failed write removes its
+    temporary file and raises)."""
+    try:
+        write(tmp)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     os.replace(tmp, path)
     return path
 

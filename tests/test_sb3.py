@@ -13,7 +13,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from envs.scenarios import make_env
 from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer, make_vec_env
 from sb3_mafcoa.baselines import IndependentPolicy, OriginalMethodPolicy
-from sb3_mafcoa.model_io import CheckpointError, load_model
+from sb3_mafcoa.model_io import CheckpointError, atomic_torch_save, atomic_write_json, load_model
 from tests.helpers import tiny_ppo
 
 
@@ -217,6 +217,24 @@ def test_corrupt_or_missing_checkpoint(tmp_path):
         zf.writestr("readme.txt", "hi")
     with pytest.raises(CheckpointError):
         load_model(empty)
+
+
+class _Unsaveable:
+    def __reduce__(self):
+        raise RuntimeError("cannot be saved")
+
+
+def test_a_failed_atomic_write_keeps_the_last_good_file(tmp_path):
+    state, record = tmp_path / "state.pt", tmp_path / "record.json"
+    atomic_torch_save({"epoch": 4}, state)
+    atomic_write_json({"epoch": 4}, record)
+    with pytest.raises(RuntimeError, match="cannot be saved"):  # torch.save has begun the file
+        atomic_torch_save({"epoch": 5, "bad": _Unsaveable()}, state)
+    with pytest.raises(TypeError):
+        atomic_write_json({"epoch": 5, "bad": object()}, record)
+    assert torch.load(state)["epoch"] == 4
+    assert record.read_text().count('"epoch": 4') == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["record.json", "state.pt"]
 
 
 def test_bad_vec_env_arguments():
