@@ -34,6 +34,7 @@ from stable_baselines3 import PPO
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from capped_choices import modes_and_probs  # noqa: E402
 
+from envs.observations import agent_batch  # noqa: E402
 from envs.planner import LatticePlanner  # noqa: E402
 from envs.scenarios import scenario_config  # noqa: E402
 from sb3_mafcoa.imitation import NON_OBSERVATION_KEYS, REGRET_CAP, clipped_regrets  # noqa: E402
@@ -49,8 +50,7 @@ def jittered(obs: dict[str, np.ndarray], eps: float, rng: np.random.Generator) -
     shift = rng.uniform(-eps, eps, size=team.shape[:2] + (2,)).astype(team.dtype)
     team[..., 0:2] += shift
     team[..., 4:6] -= shift
-    index = np.asarray(obs["agent_index"]).reshape(len(team), -1)
-    index = index.argmax(-1) if index.shape[1] > 1 else index[:, 0]
+    _, index, _ = agent_batch(obs)
     own = shift[np.arange(len(team)), index]  # (B, 2): the observing agent's own shift
     obstacles = out[
         "obstacles"
@@ -84,15 +84,21 @@ def main() -> None:
     env_config = scenario_config(config["scenario"])
     planner = LatticePlanner(env_config, **config.get("imitation", {}).get("expert_kwargs", {}))
     print(f"{len(capped)} capped choices, {len(control)} uncapped control rows", flush=True)
+    groups = {
+        name: (
+            {k: v[which] for k, v in rows.items() if k not in NON_OBSERVATION_KEYS},
+            modes[which],
+            rows["labels"][which],
+        )
+        for name, which in (("capped", capped), ("control", control))
+    }
     for factor in args.jitter:
         eps = factor * env_config.step_size
-        for name, which in (("capped", capped), ("control", control)):
-            sub = {k: v[which] for k, v in rows.items() if k not in NON_OBSERVATION_KEYS}
-            chosen, labels = modes[which], rows["labels"][which]
+        for name, (sub, chosen, labels) in groups.items():
             flipped, relabelled = [], []
             for _ in range(args.draws):
                 costs = planner.action_costs(jittered(sub, eps, rng))
-                now_capped = clipped_regrets(costs)[np.arange(len(which)), chosen] >= REGRET_CAP
+                now_capped = clipped_regrets(costs)[np.arange(len(chosen)), chosen] >= REGRET_CAP
                 flipped.append(~now_capped if name == "capped" else now_capped)
                 relabelled.append(costs.argmin(-1) != labels)
             what = "no longer capped" if name == "capped" else "becomes capped"

@@ -129,10 +129,10 @@ def main() -> None:
     if not 1 <= args.round < len(slices):
         raise SystemExit(f"--round must be 1..{len(slices) - 1}: round k+1's rows are held out")
 
-    model = build_model(config, build_env(config))
-    n = int(model.observation_space["adjacency"].shape[0])
     if args.scratch and args.start:
         raise SystemExit("--scratch and --start exclude each other")
+    model = build_model(config, build_env(config))
+    n = int(model.observation_space["adjacency"].shape[0])
     if args.scratch:
         print(f"[p12] start from random weights; policy_kwargs {config.policy_kwargs}", flush=True)
     else:
