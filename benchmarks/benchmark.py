@@ -166,12 +166,12 @@ def _learn_model(policy, n: int, **kw):
     return model
 
 
-def _one_iteration_rate(model) -> float:
+def _one_iteration_rate(model, callback=None) -> float:
     """Agent-steps per CPU-second of this process (one torch thread: equal to wall time on an
     idle machine, and unaffected by other processes time-slicing the cores)."""
     steps = 128 * model.get_env().num_envs
     start = time.process_time()
-    model.learn(steps, reset_num_timesteps=False)
+    model.learn(steps, reset_num_timesteps=False, callback=callback)
     return steps / (time.process_time() - start)
 
 
@@ -187,18 +187,27 @@ def mafcoa_learn_model(n: int, extractor_kwargs: dict):
     )
 
 
-def interleaved_learn_rates(models: list, rounds: int) -> np.ndarray:
+def interleaved_learn_rates(models: list, rounds: int, callbacks: list | None = None) -> np.ndarray:
     """``(rounds, len(models))`` agent-steps per CPU-second, one PPO iteration per model per
-    round in turn: interleaving keeps load drift on a shared machine out of the ratios."""
-    return np.array([[_one_iteration_rate(m) for m in models] for _ in range(rounds)])
+    round in turn: interleaving keeps load drift on a shared machine out of the ratios.
+    ``callbacks``: one ``learn`` callback (or None) per model."""
+    callbacks = callbacks or [None] * len(models)
+    return np.array(
+        [[_one_iteration_rate(m, c) for m, c in zip(models, callbacks)] for _ in range(rounds)]
+    )
 
 
-def learn_row(n: int, variants, rounds: int) -> str:
-    """A table row: ``MultiInputPolicy``'s rate, then each MAFC-OA variant's rate and its ratio
-    to it (median over rounds of the per-round ratio)."""
+def learn_row(n: int, variants, rounds: int, bootstrap: tuple[bool, ...] = ()) -> str:
+    """A table row: ``MultiInputPolicy``'s rate (plain SB3), then each MAFC-OA variant's rate and
+    its ratio to it (median over rounds of the per-round ratio). ``bootstrap[k]`` True learns
+    variant ``k`` with :class:`~sb3_mafcoa.TeamBootstrapCallback`, as the CLI's ``train`` does."""
+    from sb3_mafcoa import TeamBootstrapCallback
+
     models = [_learn_model("MultiInputPolicy", n)]
     models += [mafcoa_learn_model(n, kwargs) for kwargs in variants]
-    rates = interleaved_learn_rates(models, rounds)
+    flags = (False, *bootstrap) + (False,) * (len(models) - 1 - len(bootstrap))
+    callbacks = [TeamBootstrapCallback() if flag else None for flag in flags]
+    rates = interleaved_learn_rates(models, rounds, callbacks)
     cells = " | ".join(
         f"{np.median(rates[:, k]):,.0f} | {np.median(rates[:, k] / rates[:, 0]):.2f}"
         for k in range(1, len(models))
@@ -214,15 +223,17 @@ def section_learn(iterations: int) -> None:
     )
     print(
         "| N | MultiInputPolicy | MAFC-OA edge, team batched | ratio | MAFC-OA edge, per row "
-        "| ratio | MAFC-OA frame (default) | ratio |\n|---|---|---|---|---|---|---|---|"
+        "| ratio | MAFC-OA frame (default) | ratio | MAFC-OA frame + TeamBootstrapCallback "
+        "(as `train`) | ratio |\n|---|---|---|---|---|---|---|---|---|---|"
     )
     variants = (
         dict(relative_positions="edge"),
         dict(relative_positions="edge", team_batching=False),
         dict(relative_positions="frame"),
+        dict(relative_positions="frame"),
     )
     for n in (3, 6):
-        print(learn_row(n, variants, iterations), flush=True)
+        print(learn_row(n, variants, iterations, bootstrap=(False, False, False, True)), flush=True)
 
 
 def _inference_rate(n: int, ego: int | None, seconds: float) -> float:

@@ -2,6 +2,7 @@
 Stable-Baselines3 PPO on PettingZoo team environments."""
 
 from sb3_mafcoa.buffers import TeamRolloutBuffer
+from sb3_mafcoa.callbacks import TeamBootstrapCallback
 from sb3_mafcoa.extractor import MAFCOAExtractor
 from sb3_mafcoa.policies import ActorCriticSplit, MAFCOAPolicy
 from sb3_mafcoa.vec_env import TeamVecEnv, make_vec_env
@@ -12,6 +13,7 @@ __all__ = [
     "ActorCriticSplit",
     "MAFCOAExtractor",
     "MAFCOAPolicy",
+    "TeamBootstrapCallback",
     "TeamRolloutBuffer",
     "TeamVecEnv",
     "make_vec_env",

@@ -1,4 +1,5 @@
-"""SB3 callbacks of a training run: the paper's indicators, periodic evaluation, checkpoints."""
+"""SB3 callbacks of a training run: batched truncation bootstrap, the paper's indicators,
+periodic evaluation, checkpoints."""
 
 from __future__ import annotations
 
@@ -6,10 +7,67 @@ import json
 from pathlib import Path
 
 import numpy as np
+import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_mafcoa.evaluation import evaluate
 from sb3_mafcoa.model_io import atomic_pickle, atomic_save
+
+
+class TeamBootstrapCallback(BaseCallback):
+    """Bootstraps every time-limit truncation of a step with *one* value evaluation.
+
+    SB3's ``collect_rollouts`` adds ``gamma * V(terminal observation)`` to each truncated row's
+    reward, calling the policy once per row. Our episodes end for the whole team at once, so a
+    truncation step costs ``n_envs * N`` single-row forward passes, each of them computing the
+    agent's whole team graph: about 3-6% of a PPO iteration at N=3 (docs/benchmarks.md). This
+    callback runs in ``on_step``, which SB3 calls after ``env.step`` and before that loop. It
+    stacks the truncated rows' terminal observations into one batch (whole teams, contiguous:
+    the extractor computes each team once) and adds ``gamma * V`` to ``rewards`` in place. It then
+    sets their ``TimeLimit.truncated`` to False, so SB3's own loop skips them, and marks them
+    with ``"team_bootstrapped": True``. The returns are those of SB3's loop to float tolerance.
+
+    Any SB3 policy works; the CLI's ``train`` always uses it. With plain SB3:
+    ``PPO(MAFCOAPolicy, env).learn(n, callback=TeamBootstrapCallback())``.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        #: rows bootstrapped so far
+        self.bootstrapped = 0
+
+    def _on_step(self) -> bool:
+        try:
+            dones, infos, rewards = (self.locals[k] for k in ("dones", "infos", "rewards"))
+        except KeyError as missing:
+            raise RuntimeError(
+                f"TeamBootstrapCallback needs SB3's collect_rollouts locals; {missing} is absent"
+                " (use it with an on-policy algorithm such as PPO)"
+            ) from None
+        rows = [
+            i
+            for i, done in enumerate(dones)
+            if done
+            and infos[i].get("terminal_observation") is not None
+            and infos[i].get("TimeLimit.truncated", False)
+        ]
+        if not rows:
+            return True
+        terminal = [infos[i]["terminal_observation"] for i in rows]
+        if isinstance(terminal[0], dict):
+            batch = {k: np.stack([t[k] for t in terminal]) for k in terminal[0]}
+        else:
+            batch = np.stack(terminal)
+        policy = self.model.policy
+        obs, _ = policy.obs_to_tensor(batch)
+        with torch.no_grad():
+            values = policy.predict_values(obs).flatten().cpu().numpy()
+        rewards[rows] += self.model.gamma * values
+        for i in rows:
+            infos[i]["TimeLimit.truncated"] = False
+            infos[i]["team_bootstrapped"] = True
+        self.bootstrapped += len(rows)
+        return True
 
 
 class IndicatorCallback(BaseCallback):

@@ -18,7 +18,12 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from sb3_mafcoa.algos import algo_spec
 from sb3_mafcoa.buffers import TeamRolloutBuffer
-from sb3_mafcoa.callbacks import CheckpointSaver, IndicatorCallback, PeriodicEvalCallback
+from sb3_mafcoa.callbacks import (
+    CheckpointSaver,
+    IndicatorCallback,
+    PeriodicEvalCallback,
+    TeamBootstrapCallback,
+)
 from sb3_mafcoa.config import ConfigError, TrainConfig
 from sb3_mafcoa.evaluation import evaluate, write_summaries
 from sb3_mafcoa.model_io import (
@@ -170,7 +175,7 @@ def train(
     saver.init_callback(
         model
     )  # learn() does this too; needed when it runs no step (warm start only)
-    callbacks: list = [IndicatorCallback(), saver]
+    callbacks: list = [TeamBootstrapCallback(), IndicatorCallback(), saver]
     if config.eval_freq:
         callbacks.append(
             PeriodicEvalCallback(

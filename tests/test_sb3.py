@@ -11,7 +11,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from envs.scenarios import make_env
-from sb3_mafcoa import MAFCOAPolicy, TeamRolloutBuffer, make_vec_env
+from sb3_mafcoa import MAFCOAPolicy, TeamBootstrapCallback, TeamRolloutBuffer, make_vec_env
 from sb3_mafcoa.baselines import IndependentPolicy, OriginalMethodPolicy
 from sb3_mafcoa.model_io import CheckpointError, atomic_torch_save, atomic_write_json, load_model
 from tests.helpers import tiny_ppo
@@ -95,22 +95,38 @@ class RawRewards(VecEnvWrapper):
         return obs, rew, dones, infos
 
 
-def test_truncated_step_bootstraps_in_ppo_buffer():
-    env = RawRewards(make_vec_env("formation-3", n_envs=1, seed=0, max_steps=4))
+def _truncating_rollout(env, bootstrap: bool) -> tuple[PPO, list[int], object]:
+    """One 4-step rollout on ``env`` (episodes of 4 steps: all rows truncate at the last step);
+    returns the model, the row count of every ``predict_values`` call, and the callback."""
     model = PPO(
         MAFCOAPolicy,
         env,
         n_steps=4,
-        batch_size=3,
+        batch_size=env.num_envs,
         n_epochs=1,
         gamma=0.9,
         seed=0,
         rollout_buffer_class=TeamRolloutBuffer,
         device="cpu",
     )
-    _, callback = model._setup_learn(4, callback=None)
+    batch_rows: list[int] = []
+    predict_values = model.policy.predict_values
+
+    def counted(obs):
+        batch_rows.append(len(obs["adjacency"]))
+        return predict_values(obs)
+
+    model.policy.predict_values = counted
+    bootstrap_callback = TeamBootstrapCallback() if bootstrap else None
+    _, callback = model._setup_learn(4, callback=bootstrap_callback)
     callback.on_training_start(locals(), globals())
     model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=4)
+    return model, batch_rows, bootstrap_callback
+
+
+def test_truncated_step_bootstraps_in_ppo_buffer():
+    env = RawRewards(make_vec_env("formation-3", n_envs=1, seed=0, max_steps=4))
+    model, _, _ = _truncating_rollout(env, bootstrap=False)
     raw, terminal = env.raw[-1]
     last = model.rollout_buffer.rewards[-1]  # (n_steps, rows): the truncated step
     with torch.no_grad():
@@ -119,6 +135,31 @@ def test_truncated_step_bootstraps_in_ppo_buffer():
         )
     np.testing.assert_allclose(last, raw + 0.9 * values, rtol=1e-5, atol=1e-5)
     assert np.abs(values).max() > 0
+
+
+def test_team_bootstrap_callback_matches_sb3_with_one_value_call():
+    def env():
+        return make_vec_env("formation-3", n_envs=2, seed=0, max_steps=4)
+
+    plain, plain_rows, _ = _truncating_rollout(env(), bootstrap=False)
+    batched, batched_rows, callback = _truncating_rollout(env(), bootstrap=True)
+    assert plain_rows == [1] * 6 + [6]  # SB3: one call per truncated row, then the last values
+    assert batched_rows == [6, 6]  # the callback: one call for all six truncated rows
+    assert callback.bootstrapped == 6
+    np.testing.assert_allclose(
+        batched.rollout_buffer.rewards, plain.rollout_buffer.rewards, rtol=1e-5, atol=1e-6
+    )
+    np.testing.assert_allclose(
+        batched.rollout_buffer.returns, plain.rollout_buffer.returns, rtol=1e-5, atol=1e-6
+    )
+
+
+def test_team_bootstrap_callback_outside_a_rollout_names_the_problem():
+    callback = TeamBootstrapCallback()
+    callback.init_callback(tiny_ppo(seed=0))
+    callback.update_locals({"dones": np.zeros(3, bool)})
+    with pytest.raises(RuntimeError, match="collect_rollouts locals.*infos"):
+        callback.on_step()
 
 
 def test_same_seed_same_parameters_after_one_update():
