@@ -17,7 +17,10 @@ Arms differ from the run's own loss by one setting each: ``--regret-weight``, ``
 ``--learning-rate``, ``--pi-arch`` (a wider or deeper actor head: the extractor, critic and
 value weights are copied and the new head starts from random weights), or ``--scratch`` with
 ``--policy-kwargs`` (a student of another size from random weights, fitted on the same rows), or
-``--start ZIP`` (another fit's student, e.g. to go on at a lower ``--learning-rate``).
+``--start ZIP`` (another fit's student, e.g. to go on at a lower ``--learning-rate``), or
+``--dataset NPZ`` (the fitted rows' targets from another file with the same rows, e.g. the
+smoothed targets of ``smooth_labels.py``; the held-out rows stay the run's own, so the score is
+against the planner itself).
 
 ``--save`` writes the student as a PPO zip for ``python -m sb3_mafcoa evaluate`` at every score
 (the last one is the final student). ``--state`` keeps the fit's weights, optimiser, random
@@ -39,7 +42,12 @@ import torch
 import yaml
 
 from sb3_mafcoa.config import TrainConfig
-from sb3_mafcoa.imitation import fit_rows, fresh_scores, imitation_settings
+from sb3_mafcoa.imitation import (
+    NON_OBSERVATION_KEYS,
+    fit_rows,
+    fresh_scores,
+    imitation_settings,
+)
 from sb3_mafcoa.model_io import (
     IMITATION_DATASET,
     IMITATION_ROUND,
@@ -67,7 +75,7 @@ def copy_matching(model, checkpoint: Path) -> list[str]:
 #: the arguments a ``--state`` file must share with the command that goes on from it
 STATE_ARGS = (
     "run_dir", "round", "learning_rate", "regret_weight", "pi_arch",
-    "policy_kwargs", "scratch", "start", "seed", "eval_every",
+    "policy_kwargs", "scratch", "start", "seed", "eval_every", "dataset",
 )  # fmt: skip
 
 
@@ -99,6 +107,12 @@ def main() -> None:
         default=None,
         help="start from this zip's matching weights, not round k's policy (e.g. another fit's "
         "--save, with its --policy-kwargs)",
+    )
+    parser.add_argument(
+        "--dataset",
+        type=Path,
+        default=None,
+        help="fit on this file's rows (the run's rows with other targets); held out: the run's",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--save", type=Path, default=None)
@@ -144,7 +158,25 @@ def main() -> None:
 
     with np.load(args.run_dir / IMITATION_DATASET) as stored:
         rows = {k: stored[k] for k in stored.files}
-    train = {k: v[: slices[args.round - 1].stop] for k, v in rows.items()}
+    fitted = rows
+    if args.dataset:
+        with np.load(args.dataset) as other:
+            fitted = {k: other[k] for k in other.files}
+        if fitted.keys() != rows.keys() or any(fitted[k].shape != rows[k].shape for k in rows):
+            raise SystemExit(f"{args.dataset} does not hold the rows of {args.run_dir}")
+        same_obs = all(
+            np.array_equal(fitted[k], rows[k]) for k in rows if k not in NON_OBSERVATION_KEYS
+        )
+        if not same_obs:
+            raise SystemExit(f"{args.dataset}'s observations differ from {args.run_dir}'s")
+        for key in ("targets", "regrets"):
+            bad = np.flatnonzero(~np.isfinite(fitted[key]).all(axis=-1))
+            if bad.size:
+                raise SystemExit(
+                    f"{args.dataset}: {bad.size} rows have non-finite {key}, e.g. row {bad[0]}"
+                )
+        print(f"[p12] fit on {args.dataset}'s targets", flush=True)
+    train = {k: v[: slices[args.round - 1].stop] for k, v in fitted.items()}
     held = {k: v[slices[args.round]] for k, v in rows.items()}
     teams = np.random.default_rng(args.seed).choice(
         len(train["labels"]) // n, min(TRAIN_SAMPLE, len(train["labels"])) // n, replace=False
