@@ -13,6 +13,10 @@ size, the observation kept consistent, as in ``label_jitter.py``), and the store
 * ``targets`` become the mean of the soft targets (``softmax(-cost / soft_labels)``);
 * ``labels`` become the argmax of the mean targets.
 
+With ``--reverse-order`` every state (the stored one and each draw) is also planned with the team in
+reverse order, so the targets average the planner's index priority over both directions (at 6
+agents most capped choices hang on it, P12.2); ``--draws 0 --reverse-order`` is that alone.
+
 The rows are done in chunks of ``--chunk`` rows, each written atomically to ``--out`` with its own
 random stream (seeded by ``--seed`` and the chunk's first row), so ``--part i --parts P`` splits
 the work over P processes, a stopped process goes on where it stopped, and the result does not
@@ -40,6 +44,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from label_jitter import jittered  # noqa: E402
 
+from envs.observations import agent_batch  # noqa: E402
 from envs.planner import LatticePlanner  # noqa: E402
 from envs.scenarios import scenario_config  # noqa: E402
 from sb3_mafcoa.imitation import (  # noqa: E402
@@ -55,6 +60,16 @@ def chunk_path(out: Path, start: int) -> Path:
     return out / f"chunk_{start:07d}.npz"
 
 
+def reversed_team(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``obs`` with the team's rows in reverse order, so the index-order planner plans the
+    teammates the other way round (as ``capped_choices.py``)."""
+    out = dict(obs)
+    _, index, _ = agent_batch(obs)
+    out["team_obs"] = obs["team_obs"][:, ::-1].copy()
+    out["agent_index"] = obs["team_obs"].shape[1] - 1 - index
+    return out
+
+
 def smooth_chunk(
     rows: dict[str, np.ndarray],
     planner: LatticePlanner,
@@ -62,8 +77,11 @@ def smooth_chunk(
     draws: int,
     temperature: float,
     rng: np.random.Generator,
+    reverse_order: bool = False,
 ) -> dict[str, np.ndarray]:
-    """Mean regrets and targets over the stored costs and ``draws`` jittered recomputations.
+    """Mean regrets and targets over the stored costs and ``draws`` jittered recomputations
+    (with ``reverse_order``, each of them also with the team in reverse order, and the stored
+    state once in reverse order).
 
     A draw that moves the agent so far into a wall that every action's cost is ``inf`` (no valid
     state) is left out of that row's means; ``skipped`` counts such row-draws."""
@@ -71,8 +89,13 @@ def smooth_chunk(
     regret_sum = rows["regrets"].astype(np.float64)
     target_sum = rows["targets"].astype(np.float64)
     count = np.ones((len(regret_sum), 1))
-    for _ in range(draws):
-        costs = planner.action_costs(jittered(obs, eps, rng))
+    states = [jittered(obs, eps, rng) for _ in range(draws)]
+    if reverse_order:
+        states = [obs] + states
+        states += [reversed_team(state) for state in states]
+        del states[0]  # the stored state itself is already in the sums
+    for state in states:
+        costs = planner.action_costs(state)
         valid = np.isfinite(costs).any(axis=-1)
         regret_sum[valid] += clipped_regrets(costs[valid])
         target_sum[valid] += soft_targets(costs[valid], temperature)
@@ -82,7 +105,7 @@ def smooth_chunk(
         "regrets": (regret_sum / count).astype(np.float32),
         "targets": mean_targets,
         "labels": mean_targets.argmax(-1).astype(rows["labels"].dtype),
-        "skipped": np.array(int((draws + 1) * len(count) - count.sum())),
+        "skipped": np.array(int((len(states) + 1) * len(count) - count.sum())),
     }
 
 
@@ -98,6 +121,11 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, required=True, help="smooth rounds 1..K")
     parser.add_argument("--jitter", type=float, default=0.02, help="eps, in step sizes")
     parser.add_argument("--draws", type=int, default=3, help="jittered recomputations per row")
+    parser.add_argument(
+        "--reverse-order",
+        action="store_true",
+        help="also average over the team in reverse order (the planner's index priority)",
+    )
     parser.add_argument("--chunk", type=int, default=6000, help="rows per chunk file")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True)
@@ -155,7 +183,9 @@ def main() -> None:
         for done, s in enumerate(mine, 1):
             rows = {k: v[s : min(s + args.chunk, stop)] for k, v in stored.items()}
             rng = np.random.default_rng([args.seed, s])
-            smoothed = smooth_chunk(rows, planner, eps, args.draws, temperature, rng)
+            smoothed = smooth_chunk(
+                rows, planner, eps, args.draws, temperature, rng, args.reverse_order
+            )
             atomic_savez(chunk_path(args.out, s), smoothed)
             elapsed = time.perf_counter() - t0
             print(
