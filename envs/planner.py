@@ -44,6 +44,21 @@ _MOVES = ACTION_DIRECTIONS.astype(np.int64)  # (5, 2) lattice steps of the actio
 PRIORITIES = ("index", "nearest_first", "farthest_first")
 
 
+def reversed_team(observation: dict[str, Any]) -> dict[str, np.ndarray]:
+    """``observation`` (one agent's or a batch) with the team's rows in reverse order and the agent
+    index moved with them: the same scene, numbered the other way round, so an index-order planner
+    plans the teammates in the reverse order."""
+    obs, index, single = agent_batch(observation)
+    out = dict(obs)
+    out["team_obs"] = obs["team_obs"][:, ::-1].copy()
+    out["agent_index"] = obs["team_obs"].shape[1] - 1 - index
+    if "team_actions" in obs:
+        out["team_actions"] = obs["team_actions"][:, ::-1].copy()
+    if "adjacency" in obs:
+        out["adjacency"] = obs["adjacency"][:, ::-1, ::-1].copy()
+    return {k: v[0] for k, v in out.items()} if single else out
+
+
 class LatticePlanner:
     """Prioritised receding-horizon planner over the kinematic action lattice.
 
@@ -55,6 +70,10 @@ class LatticePlanner:
     :param collision_cost: cost of one predicted overlap with an obstacle or a teammate.
     :param priority: the order in which the team is planned: ``"index"``, ``"nearest_first"`` or
         ``"farthest_first"`` (distance to the assigned vertex; ties by index).
+    :param average_orders: with ``priority="index"``, :meth:`target_costs` also plans the team in
+        reverse index order, so a DAgger learner's soft targets and regrets average both orders
+        (docs/experiments.md, P14c). The planner's own actions (``predict``, ``action_costs``) stay
+        those of the index order.
     """
 
     def __init__(
@@ -66,6 +85,7 @@ class LatticePlanner:
         margin_weight: float = 1.0,
         collision_cost: float = 100.0,
         priority: str = "index",
+        average_orders: bool = False,
     ) -> None:
         if config.dynamics != "kinematic":
             raise ValueError(
@@ -83,8 +103,16 @@ class LatticePlanner:
                 raise ValueError(f"{name}={value!r}: must be >= 0")
         if priority not in PRIORITIES:
             raise ValueError(f"priority={priority!r}: allowed {PRIORITIES}")
+        if not isinstance(average_orders, bool):
+            raise ValueError(f"average_orders={average_orders!r}: must be True or False")
+        if average_orders and priority != "index":
+            raise ValueError(
+                f"average_orders=True averages the index order with its reverse; it needs "
+                f"priority='index' (got {priority!r})"
+            )
         self.config = config
         self.priority = priority
+        self.average_orders = average_orders
         self.horizon = horizon
         self.obstacle_margin = obstacle_margin
         self.agent_margin = agent_margin
@@ -117,6 +145,15 @@ class LatticePlanner:
         obs, index, single = agent_batch(observation)
         costs = np.stack([self._costs_one(obs, b, int(i)) for b, i in enumerate(index)])
         return costs[0] if single else costs
+
+    def target_costs(self, observation: dict[str, Any]) -> np.ndarray:
+        """The cost sets whose soft targets and regrets a DAgger learner averages, ``(K, B, 5)``
+        (``(K, 5)`` for one observation): :meth:`action_costs` first, then, with
+        ``average_orders``, the costs with the team planned in reverse index order."""
+        costs = [self.action_costs(observation)]
+        if self.average_orders:
+            costs.append(self.action_costs(reversed_team(observation)))
+        return np.stack(costs)
 
     def act(self, observations: dict[str, dict[str, Any]]) -> dict[str, int]:
         """PettingZoo form: ``{agent: observation}`` -> ``{agent: action}``."""

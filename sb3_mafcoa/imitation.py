@@ -208,23 +208,34 @@ def _rollout(
     """``steps`` vec-env steps; returns the next observation, the data (leading dims
     ``(steps, rows)``) and the finished episodes' info dicts. With ``soft_labels`` > 0 the
     data also holds ``targets``, the softmax of the expert's negated action costs; with
-    ``regrets``, ``regrets``, their clipped excess over the best action (:func:`clipped_regrets`)."""
+    ``regrets``, ``regrets``, their clipped excess over the best action (:func:`clipped_regrets`).
+    An expert with ``target_costs`` (several cost sets) gets both averaged over the sets, and the
+    label is the mean target's argmax; a round that follows the expert takes its own action."""
     keys = list(obs)
     extra = (["targets"] if soft_labels > 0 else []) + (["regrets"] if regrets else [])
     stored: dict[str, list] = {k: [] for k in [*keys, "labels", *extra, "rewards", "dones"]}
     episodes = []
     for _ in range(steps):
         if soft_labels > 0 or regrets:
-            costs = expert.action_costs(obs)
-            labels = costs.argmin(axis=-1)
+            # an expert may offer several cost sets to average (LatticePlanner(average_orders=True));
+            # its own action is the first set's best
+            if hasattr(expert, "target_costs"):
+                cost_sets = expert.target_costs(obs)
+            else:
+                cost_sets = expert.action_costs(obs)[None]
+            own = labels = cost_sets[0].argmin(axis=-1)
             if soft_labels > 0:
-                stored["targets"].append(soft_targets(costs, soft_labels))
+                targets = np.mean([soft_targets(c, soft_labels) for c in cost_sets], axis=0)
+                stored["targets"].append(targets.astype(np.float32))
+                if len(cost_sets) > 1:
+                    labels = targets.argmax(axis=-1)
             if regrets:
-                stored["regrets"].append(clipped_regrets(costs))
+                regret_sets = [clipped_regrets(c) for c in cost_sets]
+                stored["regrets"].append(np.mean(regret_sets, axis=0).astype(np.float32))
         else:
-            labels, _ = expert.predict(obs)
+            own = labels = expert.predict(obs)[0]
         if follow_expert:
-            actions = labels
+            actions = own
         else:
             actions, _ = model.predict(obs, deterministic=False)
         for k in keys:

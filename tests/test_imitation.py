@@ -264,6 +264,33 @@ def test_augmentation_teaches_the_mirrored_scenes():
     assert with_augmentation < without - 0.05
 
 
+def test_rollout_averages_an_experts_cost_sets_and_follows_its_own_actions():
+    """With ``LatticePlanner(average_orders=True)`` the stored targets and regrets are the means
+    over both orders and the label their argmax, while an expert-led round steps the env with the
+    planner's own (index-order) actions, so it visits the same states as the plain planner."""
+    config = scenario_config("obstacles-3", n_obstacles=3)
+    data = {}
+    for name, average in (("plain", False), ("both", True)):
+        env = make_vec_env("obstacles-3", n_envs=2, seed=5, n_obstacles=3)
+        planner = LatticePlanner(config, horizon=4, average_orders=average)
+        model = _small_model(env)
+        _, rows, _ = _rollout(model, planner, env, env.reset(), 12, True, 0.05, True)
+        data[name] = {k: v.reshape(-1, *v.shape[2:]) for k, v in rows.items()}
+    plain, both = data["plain"], data["both"]
+    np.testing.assert_array_equal(both["team_obs"], plain["team_obs"])  # same states visited
+    sets = LatticePlanner(config, horizon=4, average_orders=True).target_costs(
+        {k: v for k, v in both.items() if k not in NON_OBSERVATION_KEYS}
+    )
+    targets = np.mean([soft_targets(c, 0.05) for c in sets], axis=0)
+    np.testing.assert_allclose(both["targets"], targets, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(
+        both["regrets"], np.mean([clipped_regrets(c) for c in sets], axis=0), atol=1e-6
+    )
+    np.testing.assert_array_equal(both["labels"], both["targets"].argmax(-1))
+    np.testing.assert_array_equal(plain["targets"], soft_targets(sets[0], 0.05))
+    np.testing.assert_array_equal(plain["labels"], sets[0].argmin(-1))
+
+
 def test_soft_labels_teach_the_planner_costs():
     """DAgger on soft targets lowers the policy's cross-entropy to held-out soft targets."""
     env = make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3)

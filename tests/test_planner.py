@@ -8,7 +8,7 @@ import pytest
 from envs.controller import PotentialFieldController
 from envs.experts import EXPERTS, make_expert
 from envs.formation.formation import ACTION_DIRECTIONS
-from envs.planner import LatticePlanner
+from envs.planner import LatticePlanner, reversed_team
 from envs.scenarios import make_env, scenario_config
 from sb3_mafcoa.evaluation import evaluate, stack_observations
 
@@ -150,3 +150,29 @@ def test_priority_orders_sort_by_distance_to_the_vertex():
         for p in ("index", "nearest_first", "farthest_first")
     }
     assert order == {"index": [0, 1, 2], "nearest_first": [2, 1, 0], "farthest_first": [0, 1, 2]}
+
+
+def test_average_orders_adds_the_reverse_order_and_keeps_the_planners_own_actions():
+    with pytest.raises(ValueError, match="average_orders=1: must be True or False"):
+        LatticePlanner(scenario_config("obstacles-6"), average_orders=1)
+    with pytest.raises(ValueError, match="needs priority='index' \\(got 'nearest_first'\\)"):
+        LatticePlanner(
+            scenario_config("obstacles-6"), priority="nearest_first", average_orders=True
+        )
+    env = make_env("obstacles-6", n_obstacles=12)
+    plain = LatticePlanner(env.config, horizon=4, agent_margin=0.14)
+    both = LatticePlanner(env.config, horizon=4, agent_margin=0.14, average_orders=True)
+    obs, _ = env.reset(seed=21)
+    batch = _crowded(stack_observations(obs, env.agents))
+    reverse = np.arange(6)[::-1]
+    for key in ("team_obs", "team_actions", "adjacency", "agent_index"):
+        np.testing.assert_array_equal(reversed_team(batch)[key], _relabelled(batch, reverse)[key])
+    sets = both.target_costs(batch)
+    assert sets.shape == (2, 6, 5)
+    np.testing.assert_array_equal(sets[0], plain.action_costs(batch))
+    np.testing.assert_array_equal(sets[1], plain.action_costs(_relabelled(batch, reverse)))
+    assert not np.array_equal(sets[0], sets[1])  # the order matters in this crowded scene
+    np.testing.assert_array_equal(both.predict(batch)[0], plain.predict(batch)[0])
+    assert plain.target_costs(batch).shape == (1, 6, 5)
+    one = {k: v[2] for k, v in batch.items()}
+    np.testing.assert_array_equal(both.target_costs(one), sets[:, 2])

@@ -44,8 +44,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from label_jitter import jittered  # noqa: E402
 
-from envs.observations import agent_batch  # noqa: E402
-from envs.planner import LatticePlanner  # noqa: E402
+from envs.planner import LatticePlanner, reversed_team  # noqa: E402
 from envs.scenarios import scenario_config  # noqa: E402
 from sb3_mafcoa.imitation import (  # noqa: E402
     NON_OBSERVATION_KEYS,
@@ -58,16 +57,6 @@ from sb3_mafcoa.model_io import IMITATION_DATASET, round_row_slices  # noqa: E40
 
 def chunk_path(out: Path, start: int) -> Path:
     return out / f"chunk_{start:07d}.npz"
-
-
-def reversed_team(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """``obs`` with the team's rows in reverse order, so the index-order planner plans the
-    teammates the other way round (as ``capped_choices.py``)."""
-    out = dict(obs)
-    _, index, _ = agent_batch(obs)
-    out["team_obs"] = obs["team_obs"][:, ::-1].copy()
-    out["agent_index"] = obs["team_obs"].shape[1] - 1 - index
-    return out
 
 
 def smooth_chunk(
