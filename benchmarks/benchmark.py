@@ -205,8 +205,8 @@ def learn_row(n: int, variants, rounds: int, bootstrap: tuple[bool, ...] = ()) -
 
     models = [_learn_model("MultiInputPolicy", n)]
     models += [mafcoa_learn_model(n, kwargs) for kwargs in variants]
-    flags = (False, *bootstrap) + (False,) * (len(models) - 1 - len(bootstrap))
-    callbacks = [TeamBootstrapCallback() if flag else None for flag in flags]
+    flags = list(bootstrap) + [False] * (len(variants) - len(bootstrap))
+    callbacks = [None] + [TeamBootstrapCallback() if flag else None for flag in flags]
     rates = interleaved_learn_rates(models, rounds, callbacks)
     cells = " | ".join(
         f"{np.median(rates[:, k]):,.0f} | {np.median(rates[:, k] / rates[:, 0]):.2f}"

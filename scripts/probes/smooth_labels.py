@@ -79,10 +79,8 @@ def smooth_chunk(
     target_sum = rows["targets"].astype(np.float64)
     count = np.ones((len(regret_sum), 1))
     states = [jittered(obs, eps, rng) for _ in range(draws)]
-    if reverse_order:
-        states = [obs] + states
-        states += [reversed_team(state) for state in states]
-        del states[0]  # the stored state itself is already in the sums
+    if reverse_order:  # the stored state's own index-order costs are already in the sums
+        states += [reversed_team(state) for state in [obs, *states]]
     for state in states:
         costs = planner.action_costs(state)
         valid = np.isfinite(costs).any(axis=-1)
