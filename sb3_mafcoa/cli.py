@@ -63,13 +63,21 @@ def _env_kwargs(items: Sequence[str] | None) -> dict[str, Any]:
 
 # ---------------------------------------------------------------- commands
 def cmd_train(args: argparse.Namespace) -> int:
-    from sb3_mafcoa.training import train
+    from sb3_mafcoa.training import latest_run_dir, train
 
-    config = load_config(args.algo, args.scenario, args.config, args.set)
+    run_dir = Path(args.run_dir) if args.run_dir else None
+    config_file = args.config
+    if args.resume:
+        if args.config:
+            raise ConfigError("--resume goes on with the run's own config.yml; leave out --config")
+        # the run's own settings, so --set names only what changes (train refuses all but n_timesteps)
+        run_dir = run_dir or latest_run_dir(args.log_root, args.algo, args.scenario)
+        config_file = run_dir / "config.yml"
+    config = load_config(args.algo, args.scenario, config_file, args.set)
     run_dir = train(
         config,
         log_root=args.log_root,
-        run_dir=Path(args.run_dir) if args.run_dir else None,
+        run_dir=run_dir,
         resume=args.resume,
         progress_bar=not args.no_progress,
     )

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import configure
@@ -52,6 +53,31 @@ def new_run_dir(log_root: str | Path, algo: str, scenario: str) -> Path:
     run = parent / f"{scenario}_{max(ids, default=0) + 1}"
     run.mkdir()
     return run
+
+
+def _check_resumable(config: TrainConfig, saved: TrainConfig, run_dir: Path) -> None:
+    """Refuse a resume whose settings differ from the run's own (a silent ignore would run the old ones).
+
+    :param config: the settings the resume was called with.
+    :param saved: the run's ``config.yml``.
+    :param run_dir: the run folder, for the message.
+    """
+    given, kept = _as_saved(config), _as_saved(saved)
+    changed = [k for k in kept if k != "n_timesteps" and given.get(k) != kept[k]]
+    if changed:
+        details = "; ".join(
+            f"{k}: the run has {kept[k]!r}, given {given.get(k)!r}" for k in changed
+        )
+        raise ConfigError(
+            f"{run_dir} was started with other settings, and --resume keeps a run's settings "
+            f"(only n_timesteps may be raised): {details}. To change them, start a new run with "
+            f"--set init_from=<a checkpoint of this run>."
+        )
+
+
+def _as_saved(config: TrainConfig) -> dict[str, Any]:
+    """The config as ``config.yml`` stores it (YAML turns tuples into lists)."""
+    return yaml.safe_load(yaml.safe_dump(config.to_dict(), sort_keys=False))
 
 
 def latest_run_dir(log_root: str | Path, algo: str, scenario: str) -> Path:
@@ -127,6 +153,7 @@ def train(
     if resume:
         run_dir = run_dir or latest_run_dir(log_root, config.algo, config.scenario)
         saved = TrainConfig(**_yaml_load(run_dir / "config.yml"))
+        _check_resumable(config, saved, run_dir)
         # resume what was started; only the budget may be raised
         saved.n_timesteps = max(saved.n_timesteps, config.n_timesteps)
         config = saved
@@ -386,6 +413,4 @@ def init_weights(model: PPO, checkpoint: str | Path) -> None:
 
 
 def _yaml_load(path: Path) -> dict[str, Any]:
-    import yaml
-
     return yaml.safe_load(path.read_text())

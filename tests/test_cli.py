@@ -180,6 +180,32 @@ def test_resume_after_interrupt(tmp_path):
     assert len(list(run.glob("progress.until-*.csv"))) == 1
 
 
+def test_resume_keeps_the_runs_settings_and_refuses_changed_ones(tmp_path, capsys):
+    first = TINY[1:] + ["n_timesteps=600"]
+    train(
+        load_config("mafcoa", "formation-3", overrides=first), log_root=tmp_path, progress_bar=False
+    )
+    run = tmp_path / "mafcoa" / "formation-3_1"
+    base = ["train", "--algo", "mafcoa", "--scenario", "formation-3", "--log-root", str(tmp_path)]
+    # the CLI resumes with the run's own config.yml: only the raised budget is given
+    assert main([*base, "--resume", "--no-progress", "--set", "n_timesteps=1200"]) == 0
+    from stable_baselines3 import PPO
+
+    assert PPO.load(run / "formation-3.zip").num_timesteps >= 1200
+    assert yaml.safe_load((run / "config.yml").read_text())["n_envs"] == 2
+    # a changed setting is refused by name, not silently replaced by the run's
+    capsys.readouterr()
+    assert main([*base, "--resume", "--set", "ppo.learning_rate=0.001"]) == 2
+    assert "ppo: the run has" in capsys.readouterr().err
+    changed = load_config("mafcoa", "formation-3", overrides=first + ["seed=3"])
+    with pytest.raises(
+        ConfigError, match=r"only n_timesteps may be raised\): seed: the run has 0, given 3"
+    ):
+        train(changed, log_root=tmp_path, resume=True, progress_bar=False)
+    assert main([*base, "--resume", "--config", str(run / "config.yml")]) == 2
+    assert "leave out --config" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     "override,needle",
     [
