@@ -63,11 +63,9 @@ def _check_resumable(config: TrainConfig, saved: TrainConfig, run_dir: Path) -> 
     :param run_dir: the run folder, for the message.
     """
     given, kept = _as_saved(config), _as_saved(saved)
-    changed = [k for k in kept if k != "n_timesteps" and given.get(k) != kept[k]]
+    changed = [k for k in kept if k != "n_timesteps" and given[k] != kept[k]]
     if changed:
-        details = "; ".join(
-            f"{k}: the run has {kept[k]!r}, given {given.get(k)!r}" for k in changed
-        )
+        details = "; ".join(f"{k}: the run has {kept[k]!r}, given {given[k]!r}" for k in changed)
         raise ConfigError(
             f"{run_dir} was started with other settings, and --resume keeps a run's settings "
             f"(only n_timesteps may be raised): {details}. To change them, start a new run with "

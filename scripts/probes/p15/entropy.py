@@ -11,26 +11,24 @@ episodes with sampled and with deterministic actions.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
+import scipy.stats
 import torch
 
 from sb3_mafcoa.evaluation import evaluate
-from sb3_mafcoa.imitation import NON_OBSERVATION_KEYS
 from sb3_mafcoa.model_io import IMITATION_DATASET, load_model
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from capped_choices import modes_and_probs  # noqa: E402  (the sibling probe's forward pass)
 
-def mean_entropy(policy, rows: dict[str, np.ndarray], batch: int = 1536) -> float:
-    """Mean entropy (nats) of ``policy``'s action distribution over ``rows`` (whole teams)."""
-    obs = {k: v for k, v in rows.items() if k not in NON_OBSERVATION_KEYS}
-    policy.set_training_mode(False)
-    values = []
-    with torch.no_grad():
-        for s in range(0, len(obs["team_obs"]), batch):
-            chunk = {k: torch.as_tensor(v[s : s + batch]) for k, v in obs.items()}
-            values.append(policy.get_distribution(chunk).entropy().numpy())
-    return float(np.concatenate(values).mean())
+
+def mean_entropy(model, rows: dict[str, np.ndarray]) -> float:
+    """Mean entropy (nats) of ``model``'s action distribution over ``rows`` (whole teams)."""
+    _, probs = modes_and_probs(model, rows)
+    return float(scipy.stats.entropy(probs, axis=1).mean())
 
 
 def main() -> None:
@@ -51,7 +49,7 @@ def main() -> None:
     for item in args.checkpoints:
         name, path = item.split("=", 1)
         model = load_model(path)
-        entropy = mean_entropy(model.policy, rows)
+        entropy = mean_entropy(model, rows)
         success = {}
         for deterministic in (False, True):
             torch.manual_seed(0)  # sampled actions draw from torch's global generator
