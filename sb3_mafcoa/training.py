@@ -15,6 +15,7 @@ import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from sb3_mafcoa.algos import algo_spec
@@ -27,6 +28,7 @@ from sb3_mafcoa.callbacks import (
 )
 from sb3_mafcoa.config import ConfigError, TrainConfig
 from sb3_mafcoa.evaluation import evaluate, write_summaries
+from sb3_mafcoa.imitation import IMITATION_DEFAULTS
 from sb3_mafcoa.model_io import (
     IMITATION_DATASET,
     IMITATION_LAST,
@@ -55,8 +57,9 @@ def new_run_dir(log_root: str | Path, algo: str, scenario: str) -> Path:
     return run
 
 
-def _check_resumable(config: TrainConfig, saved: TrainConfig, run_dir: Path) -> None:
-    """Refuse a resume whose settings differ from the run's own (a silent ignore would run the old ones).
+def _check_resumable(config: TrainConfig, saved: TrainConfig, run_dir: Path) -> bool:
+    """Refuse a resume whose settings differ from the run's own (a silent ignore would run the old
+    ones); return whether it adds DAgger rounds (``imitation.iterations`` raised, nothing else).
 
     :param config: the settings the resume was called with.
     :param saved: the run's ``config.yml``.
@@ -64,12 +67,50 @@ def _check_resumable(config: TrainConfig, saved: TrainConfig, run_dir: Path) -> 
     """
     given, kept = _as_saved(config), _as_saved(saved)
     changed = [k for k in kept if k != "n_timesteps" and given[k] != kept[k]]
-    if changed:
+    more_rounds = changed == ["imitation"] and _adds_rounds(given["imitation"], kept["imitation"])
+    if more_rounds and kept["imitation"].get("final_learning_rate") is not None:
+        raise ConfigError(
+            f"{run_dir} decays its DAgger learning rate over its {kept['imitation']['iterations']}"
+            f" rounds (imitation.final_learning_rate), so rounds cannot be added to it: the new "
+            f"schedule would not be the one its rounds used. Start a new run with --set "
+            f"init_from={run_dir / IMITATION_LAST}."
+        )
+    if changed and not more_rounds:
         details = "; ".join(f"{k}: the run has {kept[k]!r}, given {given[k]!r}" for k in changed)
         raise ConfigError(
             f"{run_dir} was started with other settings, and --resume keeps a run's settings "
-            f"(only n_timesteps may be raised): {details}. To change them, start a new run with "
+            f"(only n_timesteps and, before PPO starts, imitation.iterations may be raised): "
+            f"{details}. To change them, start a new run with "
             f"--set init_from=<a checkpoint of this run>."
+        )
+    return more_rounds
+
+
+def _adds_rounds(given: dict[str, Any] | None, kept: dict[str, Any] | None) -> bool:
+    """Whether ``given`` is the imitation settings ``kept`` with more rounds and nothing else."""
+    if not given or not kept:
+        return False
+    rounds = IMITATION_DEFAULTS["iterations"]
+    rest = [{k: v for k, v in d.items() if k != "iterations"} for d in (given, kept)]
+    return rest[0] == rest[1] and given.get("iterations", rounds) > kept.get("iterations", rounds)
+
+
+def _check_rounds_can_be_added(run_dir: Path) -> None:
+    """Refuse to add DAgger rounds behind PPO updates, or without the saved rows to add them to."""
+    last = run_dir / "checkpoints" / "last.zip"
+    if last.is_file():
+        data, _, _ = load_from_zip_file(last, device="cpu", print_system_info=False)
+        if data["num_timesteps"] > 0:
+            raise ConfigError(
+                f"{run_dir} has trained PPO for {data['num_timesteps']} agent-steps after its "
+                f"warm start, so DAgger rounds cannot be added to it. Start a new run with --set "
+                f"init_from={run_dir / IMITATION_LAST} and the rounds to add."
+            )
+    if not (run_dir / IMITATION_DATASET).is_file():
+        raise ConfigError(
+            f"{run_dir} has no saved DAgger dataset ({IMITATION_DATASET}; runs before the "
+            f"thirteenth session did not save it), so rounds cannot be added to it. Start a new "
+            f"run with --set init_from={run_dir / IMITATION_LAST} and the rounds to add."
         )
 
 
@@ -144,20 +185,27 @@ def train(
     at the end, ``<scenario>.zip`` and ``final_eval.{json,md}``. Ctrl-C saves
     ``checkpoints/last.zip`` and re-raises ``KeyboardInterrupt``; ``resume=True`` continues from
     it up to ``n_timesteps``. A run stopped during its DAgger warm start goes on from its last
-    finished round (:func:`warm_start`), then trains PPO as configured.
+    finished round (:func:`warm_start`), then trains PPO as configured; one whose warm start
+    finished before PPO began may raise ``imitation.iterations`` to add rounds (a run with
+    ``n_timesteps=0`` then ends with the longer warm start's model and evaluation).
     """
     torch.set_num_threads(config.torch_threads)
     resume_imitation = False
     if resume:
         run_dir = run_dir or latest_run_dir(log_root, config.algo, config.scenario)
         saved = TrainConfig(**_yaml_load(run_dir / "config.yml"))
-        _check_resumable(config, saved, run_dir)
-        # resume what was started; only the budget may be raised
+        more_rounds = _check_resumable(config, saved, run_dir)
+        # resume what was started; only the budget (PPO's, or DAgger rounds') may be raised
         saved.n_timesteps = max(saved.n_timesteps, config.n_timesteps)
+        if more_rounds:
+            _check_rounds_can_be_added(run_dir)
+            saved.imitation = config.imitation
         config = saved
         config.save(run_dir / "config.yml")
         last = run_dir / "checkpoints" / "last.zip"
-        if not last.is_file():
+        if more_rounds:
+            resume_imitation = True
+        elif not last.is_file():
             partial = run_dir / IMITATION_LAST
             if partial.is_file() and not (run_dir / "imitation.zip").is_file():
                 if not (run_dir / IMITATION_DATASET).is_file():

@@ -199,7 +199,7 @@ def test_resume_keeps_the_runs_settings_and_refuses_changed_ones(tmp_path, capsy
     assert "ppo: the run has" in capsys.readouterr().err
     changed = load_config("mafcoa", "formation-3", overrides=first + ["seed=3"])
     with pytest.raises(
-        ConfigError, match=r"only n_timesteps may be raised\): seed: the run has 0, given 3"
+        ConfigError, match=r"imitation.iterations may be raised\): seed: the run has 0, given 3"
     ):
         train(changed, log_root=tmp_path, resume=True, progress_bar=False)
     assert main([*base, "--resume", "--config", str(run / "config.yml")]) == 2

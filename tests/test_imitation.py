@@ -420,6 +420,55 @@ def test_resume_names_what_a_stopped_warm_start_lacks(tmp_path, monkeypatch):
         train(config, log_root=tmp_path, resume=True, progress_bar=False)
 
 
+def test_resume_adds_rounds_to_a_finished_warm_start(tmp_path, capsys):
+    """A finished warm start whose PPO has not begun takes more rounds on ``--resume``: they add to
+    its rows and records, and the run ends with the longer warm start's model. Where PPO has
+    trained, or the schedule depends on the round count, the added rounds are refused by name."""
+    from sb3_mafcoa.cli import main
+
+    def settings(iterations: int, extra: str = "") -> str:
+        return f"imitation={{iterations: {iterations}, steps_per_iteration: 8, epochs: 1{extra}}}"
+
+    base = ["train", "--algo", "mafcoa", "--scenario", "formation-3", "--no-progress"]
+    small = [f"--set={item}" for item in SMALL_RUN]
+    first = [*base, "--log-root", str(tmp_path), "--set=n_timesteps=0", *small]
+    assert main([*first, "--set", settings(1)]) == 0
+    run = tmp_path / "mafcoa" / "formation-3_1"
+    one_round = PPO.load(run / "formation-3.zip", device="cpu").policy.state_dict()
+    rows = dict(np.load(run / "checkpoints" / "imitation_dataset.npz"))
+    capsys.readouterr()
+    resume = [*base, "--log-root", str(tmp_path), "--resume"]
+    assert main([*resume, "--set", "imitation.iterations=3"]) == 0
+    assert "[dagger] resuming after round 1 of 3 (48 rows)" in capsys.readouterr().out
+    history = json.loads((run / "imitation.json").read_text())
+    assert [h["dataset_rows"] for h in history] == [48, 96, 144]
+    assert [h["follows"] for h in history] == ["expert", "learner", "learner"]
+    assert yaml.safe_load((run / "config.yml").read_text())["imitation"]["iterations"] == 3
+    added = np.load(run / "checkpoints" / "imitation_dataset.npz")
+    assert all(np.array_equal(added[k][:48], rows[k]) for k in rows)
+    final = PPO.load(run / "formation-3.zip", device="cpu")
+    assert final.num_timesteps == 0
+    three_rounds = PPO.load(run / "imitation.zip", device="cpu").policy.state_dict()
+    assert all(torch.equal(final.policy.state_dict()[k], three_rounds[k]) for k in three_rounds)
+    assert not all(torch.equal(one_round[k], three_rounds[k]) for k in one_round)
+    # fewer rounds, or other settings with more rounds, stay refused
+    assert main([*resume, "--set", "imitation.iterations=2"]) == 2
+    assert main([*resume, "--set", "imitation.iterations=4", "--set", "imitation.epochs=2"]) == 2
+    assert "imitation: the run has" in capsys.readouterr().err
+    # behind PPO updates, rounds cannot be added
+    assert main([*resume, "--set", "n_timesteps=96"]) == 0
+    capsys.readouterr()
+    assert main([*resume, "--set", "imitation.iterations=4"]) == 2
+    assert "has trained PPO for" in capsys.readouterr().err
+    # a decaying learning rate was scheduled over the run's own round count
+    decayed = [*base, "--log-root", str(tmp_path / "decay"), "--set=n_timesteps=0", *small]
+    assert main([*decayed, "--set", settings(1, ", final_learning_rate: 0.0001")]) == 0
+    capsys.readouterr()
+    more = ["--log-root", str(tmp_path / "decay"), "--resume", "--set", "imitation.iterations=2"]
+    assert main([*base, *more]) == 2
+    assert "imitation.final_learning_rate" in capsys.readouterr().err
+
+
 def test_dagger_goes_on_from_a_saved_state():
     """Rounds after a restored state add to its rows and continue its records, and the restored
     random states decide them: whatever the global seeds before the call, the result is the same."""
