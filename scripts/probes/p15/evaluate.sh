@@ -1,17 +1,20 @@
 #!/usr/bin/env bash
 # P15: closed-loop evaluation of one round of an orders_dagger.sh run, on the same seed sets as E92/E93:
 # the selection set (seeds 7000..), the Table 1 grid (seeds 1000..) and 300 fresh 12-obstacle episodes (7100..).
-# Usage: bash scripts/probes/p15/evaluate.sh 6 3 [mafcoa|original]   (agents, round, algo). Skips what is already written.
+# Usage: bash scripts/probes/p15/evaluate.sh 6 3 [mafcoa|original [ROOT TAG]]   (agents, round, algo; a run under another
+# log root, e.g. the control's: ... 6 2 mafcoa logs/exp_bigrounds_s8 E92). Skips what is already written.
 set -e
 cd "$(dirname "$0")/../../.."
-N=${1:?agents}; R=${2:?round}; ALGO=${3:-mafcoa}
-ZIP=logs/exp_orders_s8/$ALGO/obstacles-${N}_1/checkpoints/imitation_round_$R.zip
+N=${1:?agents}; R=${2:?round}; ALGO=${3:-mafcoa}; ROOT=${4:-logs/exp_orders_s8}; TAG=${5:-P15}
+ZIP=$ROOT/$ALGO/obstacles-${N}_1/checkpoints/imitation_round_$R.zip
 [ -f "$ZIP" ] || { echo "no checkpoint $ZIP" >&2; exit 2; }
-NAME=P15_${N}_r$R; [ $ALGO = mafcoa ] || NAME=P15_${ALGO}_${N}_r$R
+NAME=${TAG}_${N}_r$R; [ $ALGO = mafcoa ] || NAME=${TAG}_${ALGO}_${N}_r$R
+TABLE=table1_planner_orders_${ALGO}_r${R}_$N; SELECT=selection_seventeenth_$NAME
+[ $TAG = P15 ] || { TABLE=table1_planner_${NAME}; SELECT=selection_$NAME; }
 PY=.venv/bin/python
 [ -f docs/results/fresh300_12obst_${N}_$NAME.json ] || $PY -m sb3_mafcoa evaluate --model $ZIP --scenario obstacles-$N \
   --obstacles 12 --seed 7100 --episodes 300 --out docs/results/fresh300_12obst_${N}_$NAME
-[ -f docs/results/table1_planner_orders_${ALGO}_r${R}_$N.json ] || $PY -m sb3_mafcoa table --model $NAME=$ZIP --agents $N \
-  --no-classical --out docs/results/table1_planner_orders_${ALGO}_r${R}_$N
-[ -f docs/results/selection_seventeenth_$NAME.json ] || $PY -m sb3_mafcoa select $NAME=$ZIP --scenario obstacles-$N \
-  --out docs/results/selection_seventeenth_$NAME
+[ -f docs/results/$TABLE.json ] || $PY -m sb3_mafcoa table --model $NAME=$ZIP --agents $N \
+  --no-classical --out docs/results/$TABLE
+[ -f docs/results/$SELECT.json ] || $PY -m sb3_mafcoa select $NAME=$ZIP --scenario obstacles-$N \
+  --out docs/results/$SELECT
