@@ -97,6 +97,11 @@ def _adds_rounds(given: dict[str, Any] | None, kept: dict[str, Any] | None) -> b
 
 def _check_rounds_can_be_added(run_dir: Path) -> None:
     """Refuse to add DAgger rounds behind PPO updates, or without the saved rows to add them to."""
+    if not (run_dir / IMITATION_LAST).is_file():
+        raise ConfigError(
+            f"{run_dir} has no finished DAgger round ({IMITATION_LAST}) to add rounds to; start "
+            f"a new run."
+        )
     last = run_dir / "checkpoints" / "last.zip"
     if last.is_file():
         data, _, _ = load_from_zip_file(last, device="cpu", print_system_info=False)
