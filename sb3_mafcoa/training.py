@@ -95,14 +95,8 @@ def _adds_rounds(given: dict[str, Any] | None, kept: dict[str, Any] | None) -> b
     return rest[0] == rest[1] and given.get("iterations", rounds) > kept.get("iterations", rounds)
 
 
-def _check_rounds_can_be_added(run_dir: Path) -> None:
-    """Refuse to add DAgger rounds behind PPO updates, or without the saved rows to add them to."""
-    if not (run_dir / IMITATION_LAST).is_file():
-        raise ConfigError(
-            f"{run_dir} has no finished DAgger round ({IMITATION_LAST}) to add rounds to; start "
-            f"a new run."
-        )
-    last = run_dir / "checkpoints" / "last.zip"
+def _refuse_rounds_behind_ppo(last: Path, run_dir: Path) -> None:
+    """Refuse to add DAgger rounds to a run whose PPO has taken steps after its warm start."""
     if last.is_file():
         data, _, _ = load_from_zip_file(last, device="cpu", print_system_info=False)
         if data["num_timesteps"] > 0:
@@ -111,11 +105,23 @@ def _check_rounds_can_be_added(run_dir: Path) -> None:
                 f"warm start, so DAgger rounds cannot be added to it. Start a new run with --set "
                 f"init_from={run_dir / IMITATION_LAST} and the rounds to add."
             )
+
+
+def _check_warm_start_can_go_on(run_dir: Path, iterations: int) -> None:
+    """Refuse to go on with a warm start (stopped, or with rounds added) that lacks its last
+    round's policy or the rows the next rounds add to."""
+    partial = run_dir / IMITATION_LAST
+    if not partial.is_file():
+        raise ConfigError(
+            f"{run_dir} has no finished DAgger round ({IMITATION_LAST}) to go on from; start "
+            f"a new run."
+        )
     if not (run_dir / IMITATION_DATASET).is_file():
         raise ConfigError(
-            f"{run_dir} has no saved DAgger dataset ({IMITATION_DATASET}; runs before the "
-            f"thirteenth session did not save it), so rounds cannot be added to it. Start a new "
-            f"run with --set init_from={run_dir / IMITATION_LAST} and the rounds to add."
+            f"{run_dir} cannot go on with its DAgger warm start after "
+            f"{finished_rounds(run_dir)} of {iterations} rounds: it has no saved dataset "
+            f"({IMITATION_DATASET}; runs before the thirteenth session did not save it). Start a "
+            f"new run with --set init_from={partial} and the rounds still to run."
         )
 
 
@@ -200,30 +206,24 @@ def train(
         run_dir = run_dir or latest_run_dir(log_root, config.algo, config.scenario)
         saved = TrainConfig(**_yaml_load(run_dir / "config.yml"))
         more_rounds = _check_resumable(config, saved, run_dir)
+        last = run_dir / "checkpoints" / "last.zip"
+        stopped_in_warm_start = not last.is_file() and not (run_dir / "imitation.zip").is_file()
+        resume_imitation = more_rounds or (
+            stopped_in_warm_start and (run_dir / IMITATION_LAST).is_file()
+        )
+        if more_rounds:
+            _refuse_rounds_behind_ppo(last, run_dir)
+            saved.imitation = config.imitation
+        if resume_imitation:
+            _check_warm_start_can_go_on(
+                run_dir, saved.imitation.get("iterations", IMITATION_DEFAULTS["iterations"])
+            )
+        elif not last.is_file():
+            raise ConfigError(f"{run_dir} has no checkpoints/last.zip to resume from")
         # resume what was started; only the budget (PPO's, or DAgger rounds') may be raised
         saved.n_timesteps = max(saved.n_timesteps, config.n_timesteps)
-        if more_rounds:
-            _check_rounds_can_be_added(run_dir)
-            saved.imitation = config.imitation
         config = saved
         config.save(run_dir / "config.yml")
-        last = run_dir / "checkpoints" / "last.zip"
-        if more_rounds:
-            resume_imitation = True
-        elif not last.is_file():
-            partial = run_dir / IMITATION_LAST
-            if partial.is_file() and not (run_dir / "imitation.zip").is_file():
-                if not (run_dir / IMITATION_DATASET).is_file():
-                    raise ConfigError(
-                        f"{run_dir} stopped during its DAgger warm start, after "
-                        f"{finished_rounds(run_dir)} of {config.imitation['iterations']} rounds, "
-                        f"and has no saved dataset ({IMITATION_DATASET}; runs before the "
-                        f"thirteenth session did not save it), so it cannot be resumed. Start a "
-                        f"new run with --set init_from={partial} and the remaining rounds."
-                    )
-                resume_imitation = True
-            else:
-                raise ConfigError(f"{run_dir} has no checkpoints/last.zip to resume from")
     else:
         run_dir = run_dir or new_run_dir(log_root, config.algo, config.scenario)
         run_dir.mkdir(parents=True, exist_ok=True)

@@ -46,17 +46,17 @@ def _only(rows: list[dict], name: str, key: str) -> dict:
     return rows[0]
 
 
-def pooled(name: str, stems: tuple[str, str, str]) -> tuple[int, int, int]:
-    """Successes at 12 obstacles on the fresh, Table 1 and selection seeds."""
+def pooled(name: str, stems: tuple[str, str, str]) -> list[tuple[int, int]]:
+    """(successes, episodes) at 12 obstacles on the fresh, Table 1 and selection seeds."""
     fresh_stem, table_stem, select_stem = stems
     fresh = _only(_load(fresh_stem), name, "algo")
     table = _only([r for r in _load(table_stem) if r["n_obstacles"] == 12], name, "algo")
     select = _only(_load(select_stem), name, "name")
-    return (
-        round(fresh["success_rate"] * fresh["episodes"]),
-        round(table["success_rate"] * table["episodes"]),
-        round(select["success"]["12"] * select["episodes"]),
-    )
+    return [
+        (round(fresh["success_rate"] * fresh["episodes"]), fresh["episodes"]),
+        (round(table["success_rate"] * table["episodes"]), table["episodes"]),
+        (round(select["success"]["12"] * select["episodes"]), select["episodes"]),
+    ]
 
 
 def main() -> None:
@@ -64,18 +64,19 @@ def main() -> None:
     parser.add_argument(
         "runs", nargs="+", help="NAME (evaluate.sh's) or NAME=FRESH,TABLE,SELECTION"
     )
-    print("| run | fresh 300 | Table 1 cell | selection cell | all 500 (rate, s.e.) |")
+    print("| run | fresh 300 | Table 1 cell | selection cell | all (rate, s.e.) |")
     print("|---|---|---|---|---|")
     for run in parser.parse_args().runs:
         name, _, files = run.partition("=")
         stems = tuple(files.split(",")) if files else evaluate_sh_files(name)
         if len(stems) != 3:
             raise SystemExit(f"{run}: give NAME=FRESH,TABLE,SELECTION")
-        counts = pooled(name, stems)
-        rate = sum(counts) / 500
+        cells = pooled(name, stems)
+        wins, episodes = sum(w for w, _ in cells), sum(e for _, e in cells)
+        rate = wins / episodes
         print(
-            f"| {name} | {counts[0]} | {counts[1]} | {counts[2]} | {sum(counts)} ({rate:.3f}, "
-            f"{math.sqrt(rate * (1 - rate) / 500):.3f}) |"
+            f"| {name} | {' | '.join(str(w) for w, _ in cells)} | {wins} ({rate:.3f}, "
+            f"{math.sqrt(rate * (1 - rate) / episodes):.3f}) |"
         )
 
 
