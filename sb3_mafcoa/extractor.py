@@ -91,6 +91,21 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
         ``"edge"``/``"frame"`` the relative geometry is there anyway; False zeroes them).
     :param use_graph: False (ablation) replaces the adjacency by self-loops only.
     :param team_batching: allow computing each team once (off: always per row).
+    :param agent_ids: append each node's one-hot agent index (its row of ``team_obs``) to its
+        features before MLP1, so the shared weights can tell the agents apart and the model is
+        no longer equivariant to relabelling them. Off by default, as in the paper. Why it
+        exists: the planner expert plans the team in index order, so part of its labels hangs on
+        the index (docs/experiments.md, P10 and E104). A checkpoint without the id columns can
+        start such a policy (``init_from``: the new columns start at zero). With the env's
+        ``ego_nodes`` the rows are the slots of each agent's ego graph (itself first), so the ids
+        are slots, not agents.
+    :param obstacle_context: append the receiver's own ``team_obs`` row (absolute position,
+        velocity, centre offset and velocity) to each of its obstacle rows before the obstacle
+        encoder. Off by default, as in the paper, whose Multi-LSTM reads the obstacle rows alone.
+        Why it exists: an obstacle row holds its position and velocity relative to the receiver,
+        so the encoder cannot tell where the walls are (obstacles bounce off them) nor the
+        obstacle's own velocity (docs/experiments.md, E105). A checkpoint without it can start
+        such a policy (``init_from``: the new columns start at zero).
     """
 
     def __init__(
@@ -108,8 +123,13 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
         absolute_positions: bool = True,
         use_graph: bool = True,
         team_batching: bool = True,
+        agent_ids: bool = False,
+        obstacle_context: bool = False,
     ) -> None:
         n, f, _, _, of = check_team_space(observation_space)
+        for name, flag in (("agent_ids", agent_ids), ("obstacle_context", obstacle_context)):
+            if not isinstance(flag, bool):
+                raise ValueError(f"{name}={flag!r}: must be True or False")
         for name, value in (
             ("embed_dim", embed_dim),
             ("gat_heads", gat_heads),
@@ -134,9 +154,13 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
         self.use_graph = use_graph
         self.team_batching = team_batching
         self.action_attention = action_attention
+        self.agent_ids = agent_ids
+        self.obstacle_context = obstacle_context
         edge_dim = 2 if relative_positions == "edge" else 0
 
-        self.mlp1 = nn.Sequential(nn.Linear(f, embed_dim), nn.ReLU())
+        # not saved in the state dict: the same for every checkpoint of this team size
+        self.register_buffer("_id_features", torch.eye(n), persistent=False)
+        self.mlp1 = nn.Sequential(nn.Linear(f + (n if agent_ids else 0), embed_dim), nn.ReLU())
         self.observation_gat = GraphAttentionNetwork(
             embed_dim, gat_heads, gat_head_dim, n_gat_layers, embed_dim, edge_dim
         )
@@ -147,10 +171,21 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
                 action_lstm_dim, gat_heads, gat_head_dim, n_gat_layers, embed_dim, edge_dim
             )
         self.obstacle_encoder = obstacle_encoder
+        obstacle_in = of + (f if obstacle_context else 0)
         if obstacle_encoder == "lstm":
-            self.obstacle_lstm = nn.LSTM(of, lstm_dim, batch_first=True)
+            self.obstacle_lstm = nn.LSTM(obstacle_in, lstm_dim, batch_first=True)
         else:
-            self.obstacle_mlp = nn.Sequential(nn.Linear(of, lstm_dim), nn.ReLU())
+            self.obstacle_mlp = nn.Sequential(nn.Linear(obstacle_in, lstm_dim), nn.ReLU())
+
+    def appended_inputs(self) -> list[str]:
+        """Names of the weights whose inputs ``agent_ids`` and ``obstacle_context`` widen, the
+        new columns last: ``init_from`` a checkpoint without those options pads these with
+        zero columns, so the policy starts as the checkpoint."""
+        names = ["mlp1.0.weight"] if self.agent_ids else []
+        if self.obstacle_context:
+            lstm = self.obstacle_encoder == "lstm"
+            names.append("obstacle_lstm.weight_ih_l0" if lstm else "obstacle_mlp.0.weight")
+        return names
 
     def forward(self, observations: dict[str, Tensor]) -> Tensor:
         return self._features(observations, with_critic=True)
@@ -182,7 +217,11 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
                 team = torch.cat([team[..., 0:2] - me, team[..., 2:]], dim=-1)
             h_s = self._observation_nodes(team, adj, receivers=index)
 
-        h_o = self._encode_obstacles(observations["obstacles"], observations["obstacle_mask"])
+        obstacles = observations["obstacles"]
+        if self.obstacle_context:
+            me = own_rows(observations["team_obs"], index)[:, None]
+            obstacles = torch.cat([obstacles, me.expand(-1, obstacles.shape[1], -1)], dim=-1)
+        h_o = self._encode_obstacles(obstacles, observations["obstacle_mask"])
         if not (self.action_attention and with_critic):
             return torch.cat([h_s, h_o], dim=-1)
         # action attention reads no positions in "frame"/"none" modes: per team whenever grouped
@@ -207,6 +246,9 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
         nodes = team
         if not self.absolute_positions and self.relative_positions != "frame":
             nodes = torch.cat([torch.zeros_like(team[..., 0:2]), team[..., 2:]], dim=-1)
+        if self.agent_ids:
+            ids = self._id_features.to(nodes.dtype).expand(nodes.shape[0], -1, -1)
+            nodes = torch.cat([nodes, ids], dim=-1)
         return self.observation_gat(self.mlp1(nodes), adj, edge_attr, receivers)
 
     def _action_nodes(

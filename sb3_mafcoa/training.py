@@ -444,7 +444,10 @@ def _imitation_totals(run_dir: Path) -> dict[str, Any]:
 
 def init_weights(model: PPO, checkpoint: str | Path) -> None:
     """Copy a checkpoint's policy weights into ``model`` (shapes must match; names the first
-    mismatch otherwise)."""
+    mismatch otherwise). A checkpoint without ``agent_ids`` or ``obstacle_context``
+    (``features_extractor_kwargs``) may start a policy with them: the weights they widen get zero
+    columns for the new inputs, so the policy computes what the checkpoint does until training
+    moves them."""
     from stable_baselines3.common.save_util import load_from_zip_file
 
     from sb3_mafcoa.model_io import checkpoint_spaces
@@ -453,6 +456,9 @@ def init_weights(model: PPO, checkpoint: str | Path) -> None:
     _, params, _ = load_from_zip_file(checkpoint, device="cpu")
     source = params["policy"]
     target = model.policy.state_dict()
+    appended = getattr(model.policy.features_extractor, "appended_inputs", list)()
+    if appended:
+        source = _with_zero_input_columns(source, target, appended)
     for key, value in target.items():
         if key not in source or source[key].shape != value.shape:
             got = tuple(source[key].shape) if key in source else "missing"
@@ -461,6 +467,23 @@ def init_weights(model: PPO, checkpoint: str | Path) -> None:
                 f"needs {tuple(value.shape)} (different policy sizes?)"
             )
     model.policy.load_state_dict(source)
+
+
+def _with_zero_input_columns(
+    source: dict[str, torch.Tensor], target: dict[str, torch.Tensor], names: list[str]
+) -> dict[str, torch.Tensor]:
+    """``source`` with zero columns appended to the weights ``names`` (as the extractor names
+    them; any module prefix) where ``target``'s have more inputs, the new ones last."""
+    out = dict(source)
+    for key, value in target.items():
+        got = source.get(key)
+        widened = any(key.endswith("extractor." + name) for name in names)
+        if not widened or got is None or got.shape == value.shape:
+            continue
+        if got.shape[0] == value.shape[0] and got.shape[1] < value.shape[1]:
+            pad = value.shape[1] - got.shape[1]
+            out[key] = torch.cat([got, got.new_zeros(got.shape[0], pad)], dim=1)
+    return out
 
 
 def _yaml_load(path: Path) -> dict[str, Any]:

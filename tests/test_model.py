@@ -204,6 +204,67 @@ def test_team_batched_equals_per_row(relative):
     assert ext.team_batching
 
 
+@pytest.mark.parametrize("relative", ["edge", "frame"])
+def test_agent_ids_break_the_equivariance_and_keep_team_batching(relative):
+    policy = make_policy(n_agents=6, relative_positions=relative, agent_ids=True)
+    assert policy.features_extractor.mlp1[0].in_features == 8 + 6
+    team = env_team_batch("obstacles-6", seed=3, n_obstacles=8)
+    perm = np.array([3, 0, 5, 1, 4, 2])
+    relabelled = {
+        "agent_index": team["agent_index"],
+        "team_obs": team["team_obs"][:, perm],
+        "adjacency": team["adjacency"][:, perm][:, :, perm],
+        "team_actions": team["team_actions"][:, perm],
+        "obstacles": team["obstacles"][perm],
+        "obstacle_mask": team["obstacle_mask"][perm],
+    }
+    # the action head starts near zero (SB3's gain 0.01), so compare the features
+    moved = features(policy, relabelled) - features(policy, team)[perm]
+    assert moved.abs().max() > 1e-2
+    per_row = make_policy(
+        n_agents=6, relative_positions=relative, agent_ids=True, team_batching=False
+    )
+    per_row.load_state_dict(policy.state_dict())
+    torch.testing.assert_close(
+        features(per_row, team), features(policy, team), atol=1e-5, rtol=1e-5
+    )
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        dict(agent_ids=True),
+        dict(obstacle_context=True),
+        dict(obstacle_context=True, obstacle_encoder="mean"),
+        dict(agent_ids=True, obstacle_context=True),
+    ],
+)
+def test_appended_inputs_with_zero_columns_compute_the_plain_model(options):
+    from sb3_mafcoa.training import _with_zero_input_columns
+
+    encoder = dict(obstacle_encoder=options.get("obstacle_encoder", "lstm"))
+    plain = make_policy(n_agents=6, seed=1, **encoder)
+    wider = make_policy(n_agents=6, seed=2, **options)
+    names = wider.features_extractor.appended_inputs()
+    assert len(names) == options.get("agent_ids", False) + options.get("obstacle_context", False)
+    wider.load_state_dict(_with_zero_input_columns(plain.state_dict(), wider.state_dict(), names))
+    team = env_team_batch("obstacles-6", seed=4, n_obstacles=6)
+    for got, want in zip(logits_and_values(wider, team), logits_and_values(plain, team)):
+        torch.testing.assert_close(got, want, rtol=0, atol=0)
+
+
+def test_obstacle_context_lets_the_encoder_see_the_receivers_state():
+    team = synthetic_team(6)  # every agent senses 3 obstacles
+    moved = {k: v.copy() for k, v in team.items()}
+    moved["team_obs"][:, :, 0:2] += 0.05  # the whole team shifted: relative geometry unchanged
+    for context, changes in ((False, False), (True, True)):
+        policy = make_policy(n_agents=6, obstacle_context=context, absolute_positions=False)
+        h_o = slice(64, 128)  # [h_s (64) || h_o (64) || h_a]
+        before, after = features(policy, team)[:, h_o], features(policy, moved)[:, h_o]
+        assert before.abs().max() > 0
+        assert (not torch.allclose(before, after)) == changes
+
+
 def test_no_graph_ablation_sees_only_itself():
     policy = make_policy(n_agents=6, use_graph=False)
     me = rows(synthetic_team(6), [0])
@@ -266,6 +327,8 @@ def test_receiver_only_pass_is_the_receivers_row(edge_dim, nodes, layers):
         (dict(relative_positions="polar"), "relative_positions"),
         (dict(obstacle_encoder="gru"), "obstacle_encoder"),
         (dict(n_gat_layers=-1), "n_gat_layers"),
+        (dict(agent_ids="yes"), "agent_ids"),
+        (dict(obstacle_context=1), "obstacle_context"),
     ],
 )
 def test_bad_extractor_kwargs(kwargs, needle):

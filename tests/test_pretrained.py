@@ -28,3 +28,33 @@ def test_shipped_checkpoint_reaches_documented_success(name):
 def test_unknown_pretrained_name():
     with pytest.raises(FileNotFoundError, match="no shipped checkpoint"):
         pretrained_path("mafcoa", "nowhere-3")
+
+
+def test_shipped_model_starts_a_policy_with_appended_inputs_unchanged():
+    import torch
+
+    from sb3_mafcoa.config import load_config
+    from sb3_mafcoa.training import build_env, build_model, init_weights
+    from tests.helpers import env_team_batch, logits_and_values
+
+    path = pretrained_path("mafcoa", "obstacles-6")
+    config = load_config(
+        "mafcoa",
+        "obstacles-6",
+        overrides=[
+            "n_envs=1",
+            "policy_kwargs.features_extractor_kwargs.agent_ids=true",
+            "policy_kwargs.features_extractor_kwargs.obstacle_context=true",
+        ],
+    )
+    model = build_model(config, build_env(config))
+    init_weights(model, path)
+    extractor = model.policy.features_extractor
+    assert extractor.mlp1[0].in_features == 8 + 6
+    assert extractor.obstacle_lstm.input_size == 6 + 8
+    team = env_team_batch("obstacles-6", seed=5, n_obstacles=12)
+    model.policy.set_training_mode(False)
+    got = logits_and_values(model.policy, team)
+    want = logits_and_values(load_model(path).policy, team)
+    for a, b in zip(got, want):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
