@@ -158,8 +158,8 @@ class MAFCOAExtractor(BaseFeaturesExtractor):
         self.obstacle_context = obstacle_context
         edge_dim = 2 if relative_positions == "edge" else 0
 
-        # not saved in the state dict: the same for every checkpoint of this team size
-        self.register_buffer("_id_features", torch.eye(n), persistent=False)
+        if agent_ids:  # not saved in the state dict: the same for every checkpoint of this size
+            self.register_buffer("_id_features", torch.eye(n), persistent=False)
         self.mlp1 = nn.Sequential(nn.Linear(f + (n if agent_ids else 0), embed_dim), nn.ReLU())
         self.observation_gat = GraphAttentionNetwork(
             embed_dim, gat_heads, gat_head_dim, n_gat_layers, embed_dim, edge_dim

@@ -46,12 +46,9 @@ def test_fewer_layers_fewer_hops():
     torch.testing.assert_close(features(policy, two_hops), base, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize("relative", ["edge", "frame"])
-def test_permutation_equivariance(relative):
-    policy = make_policy(n_agents=6, relative_positions=relative)
-    team = env_team_batch("obstacles-6", seed=3, n_obstacles=8)
-    perm = np.array([3, 0, 5, 1, 4, 2])
-    relabelled = {
+def _relabelled(team: dict[str, np.ndarray], perm: np.ndarray) -> dict[str, np.ndarray]:
+    """One team's rows with the agents renumbered by ``perm`` (row i holds old agent perm[i])."""
+    return {
         "agent_index": team["agent_index"],
         "team_obs": team["team_obs"][:, perm],
         "adjacency": team["adjacency"][:, perm][:, :, perm],
@@ -59,6 +56,14 @@ def test_permutation_equivariance(relative):
         "obstacles": team["obstacles"][perm],
         "obstacle_mask": team["obstacle_mask"][perm],
     }
+
+
+@pytest.mark.parametrize("relative", ["edge", "frame"])
+def test_permutation_equivariance(relative):
+    policy = make_policy(n_agents=6, relative_positions=relative)
+    team = env_team_batch("obstacles-6", seed=3, n_obstacles=8)
+    perm = np.array([3, 0, 5, 1, 4, 2])
+    relabelled = _relabelled(team, perm)
     logits, values = logits_and_values(policy, team)
     logits_p, values_p = logits_and_values(policy, relabelled)
     torch.testing.assert_close(logits_p, logits[perm], atol=1e-5, rtol=1e-5)
@@ -210,14 +215,7 @@ def test_agent_ids_break_the_equivariance_and_keep_team_batching(relative):
     assert policy.features_extractor.mlp1[0].in_features == 8 + 6
     team = env_team_batch("obstacles-6", seed=3, n_obstacles=8)
     perm = np.array([3, 0, 5, 1, 4, 2])
-    relabelled = {
-        "agent_index": team["agent_index"],
-        "team_obs": team["team_obs"][:, perm],
-        "adjacency": team["adjacency"][:, perm][:, :, perm],
-        "team_actions": team["team_actions"][:, perm],
-        "obstacles": team["obstacles"][perm],
-        "obstacle_mask": team["obstacle_mask"][perm],
-    }
+    relabelled = _relabelled(team, perm)
     # the action head starts near zero (SB3's gain 0.01), so compare the features
     moved = features(policy, relabelled) - features(policy, team)[perm]
     assert moved.abs().max() > 1e-2
