@@ -53,7 +53,11 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "final_learning_rate": None,
     "augment_symmetries": False,
     "weight_decay": 0.0,
+    "learner_actions": "sampled",
+    "expert_share": 0.0,
 }
+#: how the learner acts in the rounds that follow it (``imitation.learner_actions``)
+LEARNER_ACTIONS = ("sampled", "argmax")
 #: regrets (an action's cost-to-go above the best one's) are clipped here for ``regret_weight``:
 #: a predicted collision (+100) then weighs like one unit of detour, so the term cannot swamp the
 #: cross-entropy, and it still dwarfs the near-ties (median 0.03, docs/experiments.md E24)
@@ -91,6 +95,17 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
             raise ConfigError(f"imitation.{key}={value!r}: must be a number >= 0")
+    if merged["learner_actions"] not in LEARNER_ACTIONS:
+        raise ConfigError(
+            f"imitation.learner_actions={merged['learner_actions']!r}: must be one of "
+            f"{', '.join(LEARNER_ACTIONS)}"
+        )
+    share = merged["expert_share"]
+    if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 <= share < 1:
+        raise ConfigError(
+            f"imitation.expert_share={share!r}: must be a number in [0, 1) (the share of teams "
+            "that follow the expert in the learner's rounds)"
+        )
     final = merged["final_learning_rate"]
     if final is not None and (
         isinstance(final, bool) or not isinstance(final, (int, float)) or final <= 0
@@ -201,13 +216,17 @@ def _rollout(
     env: VecEnv,
     obs: dict,
     steps: int,
-    follow_expert: bool,
+    follow_expert: bool | np.ndarray,
     soft_labels: float = 0.0,
     regrets: bool = False,
+    deterministic: bool = False,
 ) -> tuple[dict, dict[str, np.ndarray], list[dict]]:
     """``steps`` vec-env steps; returns the next observation, the data (leading dims
-    ``(steps, rows)``) and the finished episodes' info dicts. With ``soft_labels`` > 0 the
-    data also holds ``targets``, the softmax of the expert's negated action costs; with
+    ``(steps, rows)``) and the info dicts of the episodes the learner played.
+    ``follow_expert`` is one flag for all rows or one per row (whole teams): those rows take
+    the expert's action, the others the learner's (its argmax with ``deterministic``, else a
+    sample); a round that follows the expert on every row reports its episodes.
+    With ``soft_labels`` > 0 the data also holds ``targets``, the softmax of the expert's negated action costs; with
     ``regrets``, ``regrets``, their clipped excess over the best action (:func:`clipped_regrets`).
     An expert with ``target_costs`` (several cost sets) gets both averaged over the sets, and the
     label is the mean target's argmax; a round that follows the expert takes its own action."""
@@ -215,6 +234,9 @@ def _rollout(
     extra = (["targets"] if soft_labels > 0 else []) + (["regrets"] if regrets else [])
     stored: dict[str, list] = {k: [] for k in [*keys, "labels", *extra, "rewards", "dones"]}
     episodes = []
+    experts = np.broadcast_to(np.asarray(follow_expert, dtype=bool), (env.num_envs,))
+    # rows whose episodes are reported: the learner's, or every row in an expert round
+    reported = np.ones_like(experts) if experts.all() else ~experts
     for _ in range(steps):
         if soft_labels > 0 or regrets:
             # an expert may offer several cost sets to average (LatticePlanner(average_orders=True));
@@ -234,17 +256,23 @@ def _rollout(
                 stored["regrets"].append(np.mean(regret_sets, axis=0).astype(np.float32))
         else:
             own = labels = expert.predict(obs)[0]
-        if follow_expert:
+        if experts.all():
             actions = own
         else:
-            actions, _ = model.predict(obs, deterministic=False)
+            actions, _ = model.predict(obs, deterministic=deterministic)
+            if experts.any():
+                actions = np.where(experts, own, actions)
         for k in keys:
             stored[k].append(np.array(obs[k], copy=True))
         stored["labels"].append(np.asarray(labels))
         obs, rewards, dones, infos = env.step(actions)
         stored["rewards"].append(np.asarray(rewards, dtype=np.float32))
         stored["dones"].append(np.asarray(dones, dtype=np.float32))
-        episodes.extend(i for i, d in zip(infos, dones) if d and "success" in i)
+        episodes.extend(
+            i
+            for row, (i, d) in enumerate(zip(infos, dones))
+            if d and "success" in i and reported[row]
+        )
     return obs, {k: np.stack(v) for k, v in stored.items()}, episodes
 
 
@@ -397,6 +425,8 @@ def dagger_warm_start(
     final_learning_rate: float | None = None,
     augment_symmetries: bool = False,
     weight_decay: float = 0.0,
+    learner_actions: str = "sampled",
+    expert_share: float = 0.0,
     verbose: bool = True,
     logger: Any = None,
     on_round_end: Callable[[DaggerState], None] | None = None,
@@ -430,6 +460,12 @@ def dagger_warm_start(
     :param weight_decay: 0 trains with Adam; a value > 0 with AdamW's decoupled weight decay of
         that rate (torch's ``AdamW``), a regulariser against fitting the stored danger states
         better than new ones (docs/experiments.md, probe P1).
+    :param learner_actions: how the learner acts in the rounds that follow it: ``"sampled"``
+        draws from its action distribution (broader states), ``"argmax"`` takes its most likely
+        action, so the new rows are the states that the evaluated (deterministic) policy visits.
+    :param expert_share: the share of teams (the first ``round(share * teams)``) that follow the
+        expert in the learner's rounds too, so each round also stores the expert's own states;
+        the reported rollout success is the other teams'.
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
     :param on_round_end: called with the :class:`DaggerState` after each round, e.g. to
@@ -449,6 +485,17 @@ def dagger_warm_start(
     rows = env.num_envs
     if augment_symmetries:
         check_layout(env.observation_space)
+    if learner_actions not in LEARNER_ACTIONS:
+        raise ValueError(
+            f"learner_actions={learner_actions!r}: must be one of {', '.join(LEARNER_ACTIONS)}"
+        )
+    teams = rows // n
+    expert_teams = round(expert_share * teams)
+    if not 0 <= expert_share < 1 or expert_teams >= teams:
+        raise ValueError(
+            f"expert_share={expert_share!r} leaves no learner team of {teams}: must be in [0, 1)"
+        )
+    mixed = np.repeat(np.arange(teams) < expert_teams, n)  # team rows are contiguous
     gamma = float(model.gamma)
     policy = model.policy
     if weight_decay > 0:
@@ -479,7 +526,15 @@ def dagger_warm_start(
     obs = env.reset()
     for it in range(len(history), iterations):
         obs, data, episodes = _rollout(
-            model, expert, env, obs, steps_per_iteration, it == 0, soft_labels, regret_weight > 0
+            model,
+            expert,
+            env,
+            obs,
+            steps_per_iteration,
+            True if it == 0 else mixed,
+            soft_labels,
+            regret_weight > 0,
+            deterministic=learner_actions == "argmax",
         )
         agent_steps += steps_per_iteration * rows
         fresh = fresh_scores(policy, data, n)
@@ -514,6 +569,8 @@ def dagger_warm_start(
             if episodes
             else float("nan"),
             "follows": "expert" if it == 0 else "learner",
+            "learner_actions": learner_actions,
+            "expert_teams": teams if it == 0 else expert_teams,
             **fresh,
             "wall_s": time.perf_counter() - start,
         }
@@ -526,7 +583,7 @@ def dagger_warm_start(
             logger.dump(step=it)
         if verbose:
             print(
-                f"[dagger] round {it + 1}/{iterations} ({record['follows']}): "
+                f"[dagger] round {it + 1}/{iterations} ({_follows_text(record)}): "
                 f"{agent_steps} agent-steps, {record['dataset_rows']} rows, "
                 f"accuracy {record['accuracy']:.3f} (new rows, before the fit: "
                 f"{_fresh_text(fresh)}), loss {record['loss']:.3f}, "
@@ -546,6 +603,15 @@ def dagger_warm_start(
                 )
             )
     return history
+
+
+def _follows_text(record: dict[str, Any]) -> str:
+    if record["follows"] == "expert":
+        return "expert"
+    text = f"learner, {record['learner_actions']}"
+    if record["expert_teams"]:
+        text += f"; expert on {record['expert_teams']} teams"
+    return text
 
 
 def _fresh_text(fresh: dict[str, float]) -> str:

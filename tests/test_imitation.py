@@ -89,6 +89,14 @@ def test_settings_are_validated():
             imitation_settings({"final_learning_rate": bad})
     with pytest.raises(ConfigError, match="imitation=3"):
         load_config("mafcoa", "formation-3", None, ["imitation=3"])
+    assert imitation_settings({})["learner_actions"] == "sampled"
+    assert imitation_settings({"learner_actions": "argmax"})["learner_actions"] == "argmax"
+    with pytest.raises(ConfigError, match="imitation.learner_actions='greedy': must be one of"):
+        imitation_settings({"learner_actions": "greedy"})
+    assert imitation_settings({"expert_share": 0.5})["expert_share"] == 0.5
+    for bad in (1, -0.1, "half", True):
+        with pytest.raises(ConfigError, match="imitation.expert_share="):
+            imitation_settings({"expert_share": bad})
 
 
 def _small_model(env) -> PPO:
@@ -289,6 +297,65 @@ def test_rollout_averages_an_experts_cost_sets_and_follows_its_own_actions():
     np.testing.assert_array_equal(both["labels"], both["targets"].argmax(-1))
     np.testing.assert_array_equal(plain["targets"], soft_targets(sets[0], 0.05))
     np.testing.assert_array_equal(plain["labels"], sets[0].argmin(-1))
+
+
+def test_rollout_mixes_expert_and_learner_teams_and_reports_the_learners_episodes():
+    """A per-row ``follow_expert`` leaves the expert's teams on the trajectory of an all-expert
+    rollout from the same scenes, moves the learner's team elsewhere, and reports only the
+    learner team's finished episodes."""
+    expert = PotentialFieldController(scenario_config("obstacles-3", n_obstacles=3))
+
+    def rollout(follow_expert):
+        env = make_vec_env("obstacles-3", n_envs=2, seed=5, n_obstacles=3, max_steps=10)
+        return _rollout(_small_model(env), expert, env, env.reset(), 25, follow_expert)[1:]
+
+    (everyone, all_episodes), (mixed, mixed_episodes) = rollout(True), rollout([1, 1, 1, 0, 0, 0])
+    np.testing.assert_array_equal(mixed["team_obs"][:, :3], everyone["team_obs"][:, :3])
+    assert not np.array_equal(mixed["team_obs"][:, 3:], everyone["team_obs"][:, 3:])
+    np.testing.assert_array_equal(mixed["labels"][:, :3], everyone["labels"][:, :3])
+    # 25 steps of 10-step episodes: 2 ends per row; every row in an expert round, 3 rows here
+    assert (len(all_episodes), len(mixed_episodes)) == (12, 6)
+
+
+def test_argmax_learner_rollouts_do_not_depend_on_the_torch_seed():
+    """``deterministic=True`` acts by the learner's argmax: the same states whatever torch's
+    generator holds, while sampled actions change with it."""
+    expert = PotentialFieldController(scenario_config("obstacles-3", n_obstacles=3))
+    env = make_vec_env("obstacles-3", n_envs=2, seed=5, n_obstacles=3)
+    model = _small_model(env)
+
+    def states(deterministic, torch_seed):
+        torch.manual_seed(torch_seed)
+        env.seed(5)
+        out = _rollout(model, expert, env, env.reset(), 20, False, deterministic=deterministic)
+        return out[1]["team_obs"]
+
+    np.testing.assert_array_equal(states(True, 0), states(True, 1))
+    assert not np.array_equal(states(False, 0), states(False, 1))
+
+
+def test_dagger_records_how_the_learner_acted_and_rejects_a_share_with_no_learner():
+    env = make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3)
+    model = _small_model(env)
+    expert = PotentialFieldController(scenario_config("obstacles-3", n_obstacles=3))
+    history = dagger_warm_start(
+        model,
+        expert,
+        iterations=2,
+        steps_per_iteration=8,
+        epochs=1,
+        learner_actions="argmax",
+        expert_share=0.5,
+        verbose=False,
+    )
+    assert [(h["learner_actions"], h["expert_teams"]) for h in history] == [
+        ("argmax", 2),
+        ("argmax", 1),
+    ]
+    with pytest.raises(ValueError, match="expert_share=0.8 leaves no learner team of 2"):
+        dagger_warm_start(model, expert, iterations=1, expert_share=0.8, verbose=False)
+    with pytest.raises(ValueError, match="learner_actions='greedy'"):
+        dagger_warm_start(model, expert, iterations=1, learner_actions="greedy", verbose=False)
 
 
 def test_soft_labels_teach_the_planner_costs():

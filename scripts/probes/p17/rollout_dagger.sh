@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# P17 (twentieth session): E92's 6-agent command (E85 + rounds at 12 obstacles, planner with the 0.14 teammate
+# margin, index order) with other rollouts in the learner's rounds (imitation.learner_actions / expert_share):
+#   argmax  E106-E107: the learner acts by its argmax, not a sample, so the new rows are the states that the
+#           evaluated (deterministic) policy visits; E85's sampled success at 12 obstacles is 0.49 against its
+#           argmax's 0.67, so the sampled rounds label many states the evaluated policy never reaches;
+#   mixed   the learner's argmax on half the teams and the planner on the other half, so every round also stores
+#           the planner's own states.
+# Round 1 follows the planner, as in the control, so it is the control's round 1 with the same seed.
+# Controls: E92 (seed 8) and E103 (seed 10) under logs/exp_bigrounds_s<SEED>.
+# Usage: bash scripts/probes/p17/rollout_dagger.sh argmax|mixed 3 [SEED]   (arm, rounds, seed (default 8)).
+# Resumable: rerun the same command. Evaluate round R with
+#   bash scripts/probes/p15/evaluate.sh 6 R mafcoa logs/exp_<arm>_s<SEED> S<SEED><arm>
+set -e
+cd "$(dirname "$0")/../../.."
+ARM=${1:?argmax or mixed}; ROUNDS=${2:?rounds}; SEED=${3:-8}
+case $ARM in
+  argmax) ROLLOUT="learner_actions: argmax" ;;
+  mixed) ROLLOUT="learner_actions: argmax, expert_share: 0.5" ;;
+  *) echo "arm must be argmax or mixed" >&2; exit 2 ;;
+esac
+ROOT=logs/exp_${ARM}_s$SEED; RUN=$ROOT/mafcoa/obstacles-6_1; LOG=logs/probes/p17_${ARM}_6_s$SEED.log
+mkdir -p logs/probes
+extra=""; [ -d $RUN ] && extra="--resume --run-dir $RUN"
+.venv/bin/python -m sb3_mafcoa train --algo mafcoa --scenario obstacles-6 --log-root $ROOT $extra --set seed=$SEED \
+  --set n_timesteps=0 --set final_eval_episodes=10 --set torch_threads=1 \
+  --set init_from=sb3_mafcoa/checkpoints/mafcoa_obstacles-6.zip --set "env_kwargs={n_obstacles: 12}" \
+  --set "imitation={expert: planner, expert_kwargs: {agent_margin: 0.14}, soft_labels: 0.05, regret_weight: 10, iterations: $ROUNDS, steps_per_iteration: 1500, epochs: 10, batch_size: 256, augment_symmetries: true, $ROLLOUT}" \
+  >> $LOG 2>&1
