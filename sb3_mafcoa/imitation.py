@@ -225,9 +225,10 @@ def _rollout(
     ``(steps, rows)``) and the info dicts of the episodes the learner played.
     ``follow_expert`` is one flag for all rows or one per row (whole teams): those rows take
     the expert's action, the others the learner's (its argmax with ``deterministic``, else a
-    sample); a round that follows the expert on every row reports its episodes.
-    With ``soft_labels`` > 0 the data also holds ``targets``, the softmax of the expert's negated action costs; with
-    ``regrets``, ``regrets``, their clipped excess over the best action (:func:`clipped_regrets`).
+    sample); a round that follows the expert on every row reports its episodes. With
+    ``soft_labels`` > 0 the data also holds ``targets``, the softmax of the expert's negated
+    action costs; with ``regrets``, ``regrets``, their clipped excess over the best action
+    (:func:`clipped_regrets`).
     An expert with ``target_costs`` (several cost sets) gets both averaged over the sets, and the
     label is the mean target's argmax; a round that follows the expert takes its own action."""
     keys = list(obs)
@@ -465,7 +466,7 @@ def dagger_warm_start(
         action, so the new rows are the states that the evaluated (deterministic) policy visits.
     :param expert_share: the share of teams (the first ``round(share * teams)``) that follow the
         expert in the learner's rounds too, so each round also stores the expert's own states;
-        the reported rollout success is the other teams'.
+        the reported rollout success is the other teams', the new rows' scores cover all teams.
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
     :param on_round_end: called with the :class:`DaggerState` after each round, e.g. to

@@ -4,8 +4,8 @@
 #   argmax  E106-E107: the learner acts by its argmax, not a sample, so the new rows are the states that the
 #           evaluated (deterministic) policy visits; E85's sampled success at 12 obstacles is 0.49 against its
 #           argmax's 0.67, so the sampled rounds label many states the evaluated policy never reaches;
-#   mixed   the learner's argmax on half the teams and the planner on the other half, so every round also stores
-#           the planner's own states.
+#   mixed   E108-E109: the learner (sampled, as in the control) on half the teams and the planner on the other
+#           half, so every round also stores the planner's own states beside the learner's.
 # Round 1 follows the planner, as in the control, so it is the control's round 1 with the same seed.
 # Controls: E92 (seed 8) and E103 (seed 10) under logs/exp_bigrounds_s<SEED>.
 # Usage: bash scripts/probes/p17/rollout_dagger.sh argmax|mixed 3 [SEED]   (arm, rounds, seed (default 8)).
@@ -16,7 +16,7 @@ cd "$(dirname "$0")/../../.."
 ARM=${1:?argmax or mixed}; ROUNDS=${2:?rounds}; SEED=${3:-8}
 case $ARM in
   argmax) ROLLOUT="learner_actions: argmax" ;;
-  mixed) ROLLOUT="learner_actions: argmax, expert_share: 0.5" ;;
+  mixed) ROLLOUT="learner_actions: sampled, expert_share: 0.5" ;;
   *) echo "arm must be argmax or mixed" >&2; exit 2 ;;
 esac
 ROOT=logs/exp_${ARM}_s$SEED; RUN=$ROOT/mafcoa/obstacles-6_1; LOG=logs/probes/p17_${ARM}_6_s$SEED.log
