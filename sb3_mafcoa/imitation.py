@@ -236,8 +236,9 @@ def _rollout(
     stored: dict[str, list] = {k: [] for k in [*keys, "labels", *extra, "rewards", "dones"]}
     episodes = []
     experts = np.broadcast_to(np.asarray(follow_expert, dtype=bool), (env.num_envs,))
+    expert_round = bool(experts.all())
     # rows whose episodes are reported: the learner's, or every row in an expert round
-    reported = np.ones_like(experts) if experts.all() else ~experts
+    reported = np.ones_like(experts) if expert_round else ~experts
     for _ in range(steps):
         if soft_labels > 0 or regrets:
             # an expert may offer several cost sets to average (LatticePlanner(average_orders=True));
@@ -257,7 +258,7 @@ def _rollout(
                 stored["regrets"].append(np.mean(regret_sets, axis=0).astype(np.float32))
         else:
             own = labels = expert.predict(obs)[0]
-        if experts.all():
+        if expert_round:
             actions = own
         else:
             actions, _ = model.predict(obs, deterministic=deterministic)

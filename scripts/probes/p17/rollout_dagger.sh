@@ -19,11 +19,4 @@ case $ARM in
   mixed) ROLLOUT="learner_actions: sampled, expert_share: 0.5" ;;
   *) echo "arm must be argmax or mixed" >&2; exit 2 ;;
 esac
-ROOT=logs/exp_${ARM}_s$SEED; RUN=$ROOT/mafcoa/obstacles-6_1; LOG=logs/probes/p17_${ARM}_6_s$SEED.log
-mkdir -p logs/probes
-extra=""; [ -d $RUN ] && extra="--resume --run-dir $RUN"
-.venv/bin/python -m sb3_mafcoa train --algo mafcoa --scenario obstacles-6 --log-root $ROOT $extra --set seed=$SEED \
-  --set n_timesteps=0 --set final_eval_episodes=10 --set torch_threads=1 \
-  --set init_from=sb3_mafcoa/checkpoints/mafcoa_obstacles-6.zip --set "env_kwargs={n_obstacles: 12}" \
-  --set "imitation={expert: planner, expert_kwargs: {agent_margin: 0.14}, soft_labels: 0.05, regret_weight: 10, iterations: $ROUNDS, steps_per_iteration: 1500, epochs: 10, batch_size: 256, augment_symmetries: true, $ROLLOUT}" \
-  >> $LOG 2>&1
+bash scripts/probes/e92_dagger.sh logs/exp_${ARM}_s$SEED logs/probes/p17_${ARM}_6_s$SEED.log $SEED $ROUNDS "$ROLLOUT"
