@@ -23,6 +23,7 @@ from torch import Tensor, nn
 
 from sb3_mafcoa.extractor import check_team_space
 from sb3_mafcoa.obs_utils import agent_index, own_rows
+from sb3_mafcoa.safety import SafetyMaskMixin
 
 
 class OriginalMethodExtractor(BaseFeaturesExtractor):
@@ -86,9 +87,10 @@ class OriginalMethodExtractor(BaseFeaturesExtractor):
         return own_rows(h, index)
 
 
-class OriginalMethodPolicy(MultiInputActorCriticPolicy):
+class OriginalMethodPolicy(SafetyMaskMixin, MultiInputActorCriticPolicy):
     """Actor-critic on :class:`OriginalMethodExtractor`; heads ``Linear(128,128)+ReLU`` then the
-    SB3 action/value layers (marl_transfer's heads). Same arguments as SB3's policies."""
+    SB3 action/value layers (marl_transfer's heads). Same arguments as SB3's policies, and
+    ``safety_mask`` (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`; off by default)."""
 
     def __init__(
         self,
@@ -123,8 +125,9 @@ class EgoExtractor(BaseFeaturesExtractor):
         return torch.cat([own, obstacles, observations["obstacle_mask"]], dim=-1)
 
 
-class IndependentPolicy(MultiInputActorCriticPolicy):
-    """Independent PPO: SB3's MLP (default ``[64, 64]``) on :class:`EgoExtractor` features."""
+class IndependentPolicy(SafetyMaskMixin, MultiInputActorCriticPolicy):
+    """Independent PPO: SB3's MLP (default ``[64, 64]``) on :class:`EgoExtractor` features;
+    ``safety_mask`` as :class:`~sb3_mafcoa.safety.SafetyMaskMixin` (off by default)."""
 
     def __init__(
         self,

@@ -1,4 +1,4 @@
-"""``python -m sb3_mafcoa {main,train,evaluate,render,diagnose,table,select,plot,sweep,report,ship}`` (also
+"""``python -m sb3_mafcoa {main,train,evaluate,render,diagnose,table,select,plot,sweep,report,ship,shield}`` (also
 
 Bad input (unknown scenario, missing or foreign checkpoint, config typo) ends with a one-line
 ``error: ...`` on stderr and exit code 2, not a traceback.
@@ -51,11 +51,11 @@ def _scenario_of(args: argparse.Namespace) -> str:
     return DEFAULT_SCENARIO
 
 
-def _env_kwargs(items: Sequence[str] | None) -> dict[str, Any]:
+def _env_kwargs(items: Sequence[str] | None, flag: str = "--env") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for text in items or []:
         if "=" not in text:
-            raise ConfigError(f"--env {text!r}: expected key=value (e.g. n_obstacles=6)")
+            raise ConfigError(f"{flag} {text!r}: expected key=value (e.g. n_obstacles=6)")
         key, value = text.split("=", 1)
         out[key] = yaml.safe_load(value)
     return out
@@ -205,6 +205,17 @@ def cmd_ship(args: argparse.Namespace) -> int:
         args.run, args.model, args.name, args.scenario, _env_kwargs(args.env), args.episodes
     )
     print(json.dumps(entry, indent=2))
+    return 0
+
+
+def cmd_shield(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.model_io import shield_checkpoint
+
+    if args.remove and args.set:
+        raise ConfigError("shield: give --set or --remove, not both")
+    settings = None if args.remove else _env_kwargs(args.set, "--set")
+    model = shield_checkpoint(args.model, args.out, settings)
+    print(f"wrote {args.out}: {args.model} with safety_mask={model.policy.safety_mask}")
     return 0
 
 
@@ -395,6 +406,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", action="append", metavar="KEY=VALUE", help="evaluation env override")
     p.add_argument("--episodes", type=int, default=100)
     p.set_defaults(func=cmd_ship)
+
+    p = sub.add_parser(
+        "shield",
+        help="copy a checkpoint with the safety mask (sb3_mafcoa.safety) in its policy",
+    )
+    p.add_argument("model", help="checkpoint zip")
+    p.add_argument("--out", required=True, help="zip to write (the weights are unchanged)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="mask setting, e.g. lookahead=6 or teammates=reach (default: the mask's defaults)",
+    )
+    p.add_argument("--remove", action="store_true", help="write the copy without a mask")
+    p.set_defaults(func=cmd_shield)
     return parser
 
 

@@ -134,6 +134,30 @@ def load_model(
     return PPO.load(path, device=device, **kwargs)
 
 
+def shield_checkpoint(
+    source: str | Path, target: str | Path, settings: dict[str, Any] | None
+) -> PPO:
+    """Write ``target``: ``source``'s model (weights, optimiser, everything) with the policy's
+    ``safety_mask`` set to ``settings`` (``None`` removes it), atomically.
+
+    :raises CheckpointError: missing/corrupt ``source``, or a policy without the mask option.
+    :raises ValueError: bad mask settings (from :func:`~sb3_mafcoa.safety.validate_safety_mask`).
+    """
+    from sb3_mafcoa.safety import SafetyMaskMixin, validate_safety_mask
+
+    checkpoint_spaces(source)
+    settings = validate_safety_mask(settings)
+    model = PPO.load(source, device="cpu")
+    if not isinstance(model.policy, SafetyMaskMixin):
+        raise CheckpointError(
+            f"checkpoint {source}: policy {type(model.policy).__name__} has no safety mask option"
+        )
+    kwargs = {**model.policy_kwargs, "safety_mask": settings}
+    model = PPO.load(source, device="cpu", custom_objects={"policy_kwargs": kwargs})
+    atomic_save(model, target)
+    return model
+
+
 #: a DAgger warm start's checkpoint of its latest round, inside its run folder
 IMITATION_LAST = Path("checkpoints") / "imitation_last.zip"
 #: every DAgger round's policy, ``{round}`` counting from 1 (for weight averages and comparisons)

@@ -6,13 +6,13 @@ from typing import Any
 
 import torch
 from gymnasium import spaces
-from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import Tensor, nn
 
 from sb3_mafcoa.extractor import MAFCOAExtractor
+from sb3_mafcoa.safety import SafetyMaskMixin
 
 
 def _mlp(
@@ -59,7 +59,7 @@ class ActorCriticSplit(nn.Module):
         return self.value_net(features)
 
 
-class MAFCOAPolicy(MultiInputActorCriticPolicy):
+class MAFCOAPolicy(SafetyMaskMixin, MultiInputActorCriticPolicy):
     """Actor-critic policy of MAFC-OA: :class:`MAFCOAExtractor` then :class:`ActorCriticSplit`.
 
     One set of weights serves every agent (parameter sharing): each vec-env row is one agent.
@@ -74,7 +74,8 @@ class MAFCOAPolicy(MultiInputActorCriticPolicy):
     :param activation_fn: activation of the heads.
     :param features_extractor_class: the extractor (must expose ``actor_dim``).
     :param features_extractor_kwargs: keywords of the extractor.
-    :param kwargs: the rest of :class:`~stable_baselines3.common.policies.ActorCriticPolicy`.
+    :param kwargs: ``safety_mask`` (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`; off by default)
+        and the rest of :class:`~stable_baselines3.common.policies.ActorCriticPolicy`.
     """
 
     def __init__(
@@ -126,17 +127,15 @@ class MAFCOAPolicy(MultiInputActorCriticPolicy):
         if self.training != mode:
             super().set_training_mode(mode)
 
-    def get_distribution(self, obs: PyTorchObs) -> Distribution:
-        """The action distribution from the actor's features alone: ``predict`` (evaluation,
+    def actor_latent(self, obs: PyTorchObs) -> Tensor:
+        """The actor head's output from the actor's features alone: ``predict`` (evaluation,
         DAgger's student rollouts) skips the action attention network, which only the critic
         reads. The actions are the same as through the full features (tested)."""
-        latent_pi = self.mlp_extractor.forward_actor(self._actor_features(obs))
-        return self._get_action_dist_from_latent(latent_pi)
+        return self.mlp_extractor.forward_actor(self._actor_features(obs))
 
     def action_logits(self, obs: dict[str, Tensor]) -> Tensor:
         """Per-agent action logits ``(B, 5)`` (for tests and analysis)."""
-        latent_pi = self.mlp_extractor.forward_actor(self._actor_features(obs))
-        return self.action_net(latent_pi)
+        return self.action_net(self.actor_latent(obs))
 
     def _actor_features(self, obs: PyTorchObs) -> Tensor:
         extractor = self.features_extractor

@@ -1,0 +1,272 @@
+"""An action mask from an agent's own sensed obstacles (a shield, Alshiekh et al. 2018).
+
+The policy's argmax sometimes picks an action that runs into an obstacle the agent sees
+(docs/experiments.md, P12: rare, confident, costly choices). Under the ``kinematic`` dynamics
+the next positions are exact: an action moves the agent ``step_size`` (clipped at the walls) and
+each sensed obstacle moves along its sensed velocity, bouncing off the walls. So the mask reads
+only what the agent itself observes (its own ``team_obs`` row and its ``obstacles`` rows), never
+a teammate's sensors: the restricted-communication setting is kept.
+
+An action is *safe to depth k* if some sequence of k actions starting with it collides with no
+sensed obstacle at any of the k steps (obstacles keep their velocities). The mask keeps the
+actions safe to the largest depth <= ``lookahead`` that leaves at least one action; where even
+depth 1 leaves none, nothing is masked.
+
+Teammates' next actions are not observable, so they enter only as an optional second filter
+(``teammates``), applied where it leaves an action: the agent's next position must keep clear of
+each teammate it is linked to in the communication graph (its adjacency row, the same edges
+the attention layers read), predicted from that teammate's last velocity (``velocity``) or
+anywhere its five actions could take it (``reach``).
+
+:class:`SafetyMaskMixin` puts the mask into a policy (``policy_kwargs={"safety_mask": {...}}``),
+so it is saved in the checkpoint and acts in ``predict``, PPO's rollouts and PPO's updates;
+``python -m sb3_mafcoa shield`` writes a copy of a trained checkpoint with a mask. SB3-contrib's
+``MaskablePPO`` is not used: it takes the masks from the env (``action_masks()``), which the
+SuperSuit-flattened vec env does not forward, and needs its own algorithm and policy classes,
+while a mask inside the policy works with SB3's PPO, the DAgger warm start and every
+evaluation tool unchanged.
+
+The ``mpe`` dynamics are not supported (the next position depends on the velocity's history
+in a way the mask would have to model); :func:`validate_safety_mask` refuses them.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.distributions import Distribution
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.preprocessing import preprocess_obs
+from stable_baselines3.common.type_aliases import PyTorchObs
+from torch import Tensor
+
+from envs.formation.formation import ACTION_DIRECTIONS, DT, N_ACTIONS
+from sb3_mafcoa.obs_utils import agent_index, own_rows
+
+TEAMMATE_MODES = ("none", "velocity", "reach")
+SAFETY_MASK_DEFAULTS: dict[str, Any] = {
+    "agent_radius": 0.05,
+    "step_size": 0.1,
+    "lookahead": 6,
+    "margin": 0.0,
+    "teammates": "reach",
+    "teammate_margin": 0.0,
+}
+SAFETY_MASK_KEYS = set(SAFETY_MASK_DEFAULTS)
+MASKED_LOGIT = -1e9  # finite: log-probabilities and entropies stay finite
+
+
+def validate_safety_mask(settings: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The mask's settings with defaults filled in, or ``None`` for no mask.
+
+    :param settings: any subset of :data:`SAFETY_MASK_DEFAULTS`'s keys, or ``None``.
+    :raises ValueError: on an unknown key or a value out of range.
+    """
+    if settings is None:
+        return None
+    if not isinstance(settings, dict):
+        raise ValueError(f"safety_mask={settings!r}: need a dict of settings or None")
+    unknown = set(settings) - SAFETY_MASK_KEYS
+    if unknown:
+        raise ValueError(
+            f"safety_mask: unknown key(s) {sorted(unknown)}; known: {sorted(SAFETY_MASK_KEYS)}"
+        )
+    out = {**SAFETY_MASK_DEFAULTS, **settings}
+    if not (isinstance(out["lookahead"], int) and 1 <= out["lookahead"] <= 8):
+        raise ValueError(f"safety_mask.lookahead={out['lookahead']!r}: need an integer in 1..8")
+    for key in ("agent_radius", "step_size"):
+        if not float(out[key]) > 0:
+            raise ValueError(f"safety_mask.{key}={out[key]!r}: must be > 0")
+    for key in ("margin", "teammate_margin"):
+        if not float(out[key]) >= 0:
+            raise ValueError(f"safety_mask.{key}={out[key]!r}: must be >= 0")
+    if out["teammates"] not in TEAMMATE_MODES:
+        raise ValueError(
+            f"safety_mask.teammates={out['teammates']!r}: choose one of {list(TEAMMATE_MODES)}"
+        )
+    return out
+
+
+def _advance(pos: Tensor, vel: Tensor, radius: Tensor) -> tuple[Tensor, Tensor]:
+    """One obstacle step with the env's wall bounce (``FormationEnv._move_obstacles``)."""
+    p = pos + vel
+    lim = (1.0 - radius)[..., None]
+    over, under = p > lim, p < -lim
+    p = torch.where(over, 2 * lim - p, torch.where(under, -2 * lim - p, p))
+    return p, torch.where(over | under, -vel, vel)
+
+
+def _safe_first_moves(
+    pos: Tensor,
+    o: Tensor,
+    v: Tensor,
+    radius: Tensor,
+    reach: Tensor,
+    real: Tensor,
+    moves: Tensor,
+    lim: float,
+    lookahead: int,
+) -> Tensor:
+    """The search behind :func:`safe_actions`, over distinct positions rather than action
+    sequences: action sequences that reach the same cell at the same step share its future (the
+    obstacles move on regardless), so depth k holds O(k^2) cells per row, not 5^k sequences.
+    Positions stay exact (wall clipping included); the rounding only names the cells."""
+    batch = pos.shape[0]
+    rows = torch.arange(batch, device=pos.device)
+    q = pos
+    free: list[Tensor] = []  # free[k]: the cells of step k + 1 clear of every sensed obstacle
+    children: list[Tensor] = []  # children[k]: (cells of step k, 5) -> cells of step k + 1
+    for _ in range(lookahead):
+        o, v = _advance(o, v, radius)
+        cand = torch.clamp(q[:, None] + moves, -lim, lim)  # (S, 5, 2)
+        cand_rows = rows[:, None].expand(-1, N_ACTIONS)
+        cell = torch.round(cand * 1e5).long() + 200_000  # coordinates in [0, 400000]
+        code = (cand_rows * 400_001 + cell[..., 0]) * 400_001 + cell[..., 1]
+        unique, inverse = torch.unique(code.flatten(), return_inverse=True)
+        q = cand.new_empty(unique.shape[0], 2)
+        q[inverse] = cand.reshape(-1, 2)
+        rows = rows.new_empty(unique.shape[0])
+        rows[inverse] = cand_rows.flatten()
+        gap = torch.linalg.vector_norm(q[:, None] - o[rows], dim=-1)  # (S', M)
+        free.append(~((gap < reach[rows]) & real[rows]).any(dim=-1))
+        children.append(inverse.reshape(-1, N_ACTIONS))
+
+    keep = torch.ones(batch, N_ACTIONS, dtype=torch.bool, device=pos.device)
+    for depth in range(1, lookahead + 1):
+        alive = free[depth - 1]
+        for k in range(depth - 1, 0, -1):  # a cell is alive if it is clear and a child is alive
+            alive = free[k - 1] & alive[children[k]].any(dim=-1)
+        ok = alive[children[0]]  # (B, 5)
+        keep = torch.where(ok.any(dim=-1, keepdim=True), ok, keep)
+    return keep
+
+
+def safe_actions(
+    obs: dict[str, Tensor],
+    n_agents: int,
+    agent_radius: float = 0.05,
+    step_size: float = 0.1,
+    lookahead: int = 6,
+    margin: float = 0.0,
+    teammates: str = "reach",
+    teammate_margin: float = 0.0,
+) -> Tensor:
+    """Which of the 5 actions the mask keeps, ``(B, 5)`` bool (see the module docstring).
+
+    :param obs: the policy's preprocessed observation (``agent_index`` one-hot).
+    :param n_agents: rows of ``team_obs``.
+    :param agent_radius: the env's agent radius.
+    :param step_size: the env's step (kinematic dynamics).
+    :param lookahead: deepest action sequence checked.
+    :param margin: extra clearance from obstacles counted as a collision.
+    :param teammates: ``none``, ``velocity`` or ``reach`` (module docstring).
+    :param teammate_margin: extra clearance from teammates counted as a collision.
+    """
+    index = agent_index(obs["agent_index"], n_agents)
+    own = own_rows(obs["team_obs"], index)
+    pos, vel = own[:, 0:2], own[:, 2:4]
+    rows = obs["obstacles"]
+    real = obs["obstacle_mask"].reshape(rows.shape[:2]) > 0.5  # (B, M)
+    radius = rows[..., 4]
+    o = pos[:, None] + rows[..., 0:2]  # absolute positions (B, M, 2)
+    v = (rows[..., 2:4] + vel[:, None]) * DT  # per-step velocities
+    reach = agent_radius + radius + margin  # (B, M)
+    moves = torch.as_tensor(ACTION_DIRECTIONS, dtype=pos.dtype, device=pos.device) * step_size
+    lim = 1.0 - agent_radius
+
+    keep = _safe_first_moves(pos, o, v, radius, reach, real, moves, lim, lookahead)
+    if teammates == "none":
+        return keep
+    team = obs["team_obs"]
+    others = team[:, :, 0:2]  # (B, N, 2)
+    if teammates == "velocity":
+        others = (others + team[:, :, 2:4] * DT)[:, None]  # (B, 1, N, 2)
+    else:
+        others = torch.clamp(others[:, None] + moves[:, None], -lim, lim)  # (B, 5, N, 2)
+    linked = own_rows(obs["adjacency"], index) > 0.5  # (B, N), self-loop included
+    linked[torch.arange(index.shape[0], device=index.device), index] = False
+    q1 = torch.clamp(pos[:, None] + moves, -lim, lim)  # (B, 5, 2)
+    gap = torch.linalg.vector_norm(q1[:, :, None, None] - others[:, None], dim=-1)
+    near = (gap < 2 * agent_radius + teammate_margin).any(dim=2)  # (B, 5, N)
+    clear = keep & ~(near & linked[:, None]).any(dim=-1)
+    return torch.where(clear.any(dim=-1, keepdim=True), clear, keep)
+
+
+def mask_logits(logits: Tensor, keep: Tensor) -> Tensor:
+    """``logits`` with the actions not in ``keep`` set to :data:`MASKED_LOGIT`."""
+    return torch.where(keep, logits, torch.full_like(logits, MASKED_LOGIT))
+
+
+class SafetyMaskMixin(ActorCriticPolicy):
+    """Adds the optional ``safety_mask`` keyword to an SB3 actor-critic policy (put it first in
+    the bases). ``None`` (the default) leaves the policy exactly as it was.
+
+    :param safety_mask: ``None`` or the mask's settings (:data:`SAFETY_MASK_DEFAULTS`'s keys;
+        ``{}`` for the defaults).
+    """
+
+    def __init__(self, *args: Any, safety_mask: dict[str, Any] | None = None, **kwargs: Any):
+        self.safety_mask = validate_safety_mask(safety_mask)
+        super().__init__(*args, **kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["safety_mask"] = self.safety_mask
+        return data
+
+    def safe_actions(self, obs: PyTorchObs) -> Tensor | None:
+        """The actions the mask keeps ``(B, 5)``, or ``None`` without a mask."""
+        if self.safety_mask is None:
+            return None
+        assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
+        prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
+        n_agents = self.observation_space["team_obs"].shape[0]
+        return safe_actions(prepared, n_agents, **self.safety_mask)
+
+    def masked_distribution(self, latent_pi: Tensor, obs: PyTorchObs) -> Distribution:
+        """The action distribution from the actor's latent, masked when there is a mask."""
+        keep = self.safe_actions(obs)
+        if keep is None:
+            return self._get_action_dist_from_latent(latent_pi)
+        logits = mask_logits(self.action_net(latent_pi), keep)
+        return self.action_dist.proba_distribution(action_logits=logits)
+
+    def actor_latent(self, obs: PyTorchObs) -> Tensor:
+        """The actor head's output (SB3's ``get_distribution`` path)."""
+        features = super().extract_features(obs, self.pi_features_extractor)
+        return self.mlp_extractor.forward_actor(features)
+
+    def get_distribution(self, obs: PyTorchObs) -> Distribution:
+        return self.masked_distribution(self.actor_latent(obs), obs)
+
+    def forward(
+        self, obs: PyTorchObs, deterministic: bool = False
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        if self.safety_mask is None:
+            return super().forward(obs, deterministic)
+        latent_pi, latent_vf = self._latents(obs)
+        distribution = self.masked_distribution(latent_pi, obs)
+        actions = distribution.get_actions(deterministic=deterministic)
+        log_prob = distribution.log_prob(actions)
+        return actions.reshape((-1, *self.action_space.shape)), self.value_net(latent_vf), log_prob
+
+    def evaluate_actions(
+        self, obs: PyTorchObs, actions: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        if self.safety_mask is None:
+            return super().evaluate_actions(obs, actions)
+        latent_pi, latent_vf = self._latents(obs)
+        distribution = self.masked_distribution(latent_pi, obs)
+        return self.value_net(latent_vf), distribution.log_prob(actions), distribution.entropy()
+
+    def _latents(self, obs: PyTorchObs) -> tuple[Tensor, Tensor]:
+        features = self.extract_features(obs)
+        if self.share_features_extractor:
+            return self.mlp_extractor(features)
+        pi_features, vf_features = features
+        return (
+            self.mlp_extractor.forward_actor(pi_features),
+            self.mlp_extractor.forward_critic(vf_features),
+        )

@@ -1,0 +1,76 @@
+"""P18: a checkpoint with and without the safety mask, on the same seeded episodes, with the
+failures split by cause (an obstacle collision, a teammate collision, or no collision but not
+formed in time).
+
+    python scripts/probes/p18/masked_eval.py --model sb3_mafcoa/checkpoints/mafcoa_obstacles-3.zip \
+        --scenario obstacles-3 --obstacles 12 --seed 7000 --episodes 100 --mask '{}' --mask '{lookahead: 1}'
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import yaml
+from stable_baselines3 import PPO
+
+from sb3_mafcoa.evaluation import evaluate
+
+
+def breakdown(results) -> dict[str, float]:
+    n = len(results)
+    return {
+        "success": sum(r.success for r in results) / n,
+        "obstacle_hit": sum(r.collisions_obstacle > 0 for r in results) / n,
+        "teammate_hit_only": sum(
+            r.collisions_agent > 0 and r.collisions_obstacle == 0 for r in results
+        )
+        / n,
+        "clean_not_formed": sum(r.collisions == 0 and not r.success for r in results) / n,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", required=True)
+    ap.add_argument("--scenario", required=True)
+    ap.add_argument("--obstacles", type=int, default=12)
+    ap.add_argument("--seed", type=int, default=7000)
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--mask", action="append", default=[], help="YAML dict of safety_mask settings")
+    ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--out")
+    args = ap.parse_args()
+    arms = ([] if args.no_baseline else [None]) + [yaml.safe_load(m) for m in args.mask]
+    rows = []
+    for settings in arms:
+        model = PPO.load(args.model, device="cpu")
+        if settings is not None:
+            kwargs = {**model.policy_kwargs, "safety_mask": settings}
+            model = PPO.load(args.model, device="cpu", custom_objects={"policy_kwargs": kwargs})
+        start = time.perf_counter()
+        _, results = evaluate(
+            model, args.scenario, args.episodes, args.seed, n_obstacles=args.obstacles
+        )
+        row = {"mask": settings, **breakdown(results), "wall_s": time.perf_counter() - start}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(
+                {
+                    "model": args.model,
+                    "scenario": args.scenario,
+                    "obstacles": args.obstacles,
+                    "seed": args.seed,
+                    "episodes": args.episodes,
+                    "arms": rows,
+                },
+                f,
+                indent=2,
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,232 @@
+"""The safety mask (sb3_mafcoa.safety): its predictions against the env's own dynamics, its place
+in the policies, and its errors."""
+
+import copy
+import itertools
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.preprocessing import preprocess_obs
+from stable_baselines3.common.utils import obs_as_tensor
+
+from envs.scenarios import make_env
+from sb3_mafcoa.cli import main as cli_main
+from sb3_mafcoa.evaluation import stack_observations
+from sb3_mafcoa.model_io import CheckpointError, shield_checkpoint
+from sb3_mafcoa.pretrained import pretrained_path
+from sb3_mafcoa.safety import SafetyMaskMixin, safe_actions, validate_safety_mask
+
+OBSTACLES_ONLY = dict(teammates="none")
+
+
+def _prepared(batch, observation_space):
+    return preprocess_obs(obs_as_tensor(batch, "cpu"), observation_space, normalize_images=False)
+
+
+def _obstacle_hit_after(env, agent: int, actions: tuple[int, ...]) -> list[bool]:
+    """Whether ``agent`` overlaps an obstacle after each of ``actions`` (teammates stay), by the
+    env's own moves on a copy of its state."""
+    env = copy.deepcopy(env)
+    hits = []
+    for a in actions:
+        act = np.zeros(env.config.n_agents, dtype=np.int64)
+        act[agent] = a
+        env._move_agents(act)
+        env._move_obstacles()
+        hits.append(bool(env._collisions()[0][agent] > 0))
+    return hits
+
+
+def _crowded_states(n_states: int, seed: int = 0):
+    """States with 12 obstacles packed around agent 0 (placed at random within 0.3 of it, none
+    touching it yet), so that many of its moves are blocked, at one step or a few."""
+    env = make_env("obstacles-3", n_obstacles=12)
+    rng = np.random.default_rng(seed)
+    states = []
+    while len(states) < n_states:
+        env.reset(seed=int(rng.integers(1 << 30)))
+        centre = rng.uniform(-0.8, 0.8, size=2)
+        env.pos[0] = centre
+        env.obstacle_pos = np.clip(centre + rng.uniform(-0.3, 0.3, size=(12, 2)), -0.9, 0.9)
+        gap = np.linalg.norm(env.obstacle_pos - centre, axis=1) - env.obstacle_radius
+        if gap.min() <= env.config.agent_radius:
+            continue
+        obs = env._observations()
+        states.append((copy.deepcopy(env), stack_observations(obs, env.possible_agents)))
+    return states
+
+
+def _expected_keep(env, agent: int, lookahead: int) -> np.ndarray:
+    """The mask's rule by brute force over all 5**lookahead action sequences."""
+    hits = {
+        seq: _obstacle_hit_after(env, agent, seq)
+        for seq in itertools.product(range(5), repeat=lookahead)
+    }
+    keep = np.ones(5, dtype=bool)
+    for depth in range(1, lookahead + 1):
+        ok = np.array(
+            [any(not any(h[:depth]) for s, h in hits.items() if s[0] == a) for a in range(5)]
+        )
+        if ok.any():
+            keep = ok
+    return keep
+
+
+def test_depth_one_mask_is_exactly_the_envs_next_step_collisions():
+    env = make_env("obstacles-3", n_obstacles=12)
+    space = env.observation_space(env.possible_agents[0])
+    checked = unsafe_seen = 0
+    for state, batch in _crowded_states(40):
+        keep = safe_actions(_prepared(batch, space), 3, lookahead=1, **OBSTACLES_ONLY).numpy()
+        for i in range(1):
+            hit = np.array([_obstacle_hit_after(state, i, (a,))[0] for a in range(5)])
+            expected = ~hit if (~hit).any() else np.ones(5, dtype=bool)
+            np.testing.assert_array_equal(keep[i], expected)
+            checked += 1
+            unsafe_seen += int(hit.any())
+    assert checked == 40 and unsafe_seen >= 10  # the states do test the mask
+
+
+@pytest.mark.parametrize("lookahead", [2, 3])
+def test_cell_search_matches_brute_force_over_action_sequences(lookahead):
+    env = make_env("obstacles-3", n_obstacles=12)
+    space = env.observation_space(env.possible_agents[0])
+    states = _crowded_states(800, seed=lookahead)
+    batch = {k: np.concatenate([b[k][:1] for _, b in states]) for k in states[0][1]}
+    prepared = _prepared(batch, space)  # agent 0 of every state
+    keep = safe_actions(prepared, 3, lookahead=lookahead, **OBSTACLES_ONLY).numpy()
+    shallow = safe_actions(prepared, 3, lookahead=1, **OBSTACLES_ONLY).numpy()
+    deep = np.flatnonzero((keep != shallow).any(axis=1))  # the deeper search changes the mask
+    assert len(deep) >= 2
+    same = np.flatnonzero((keep == shallow).all(axis=1) & ~keep.all(axis=1))
+    for s in list(deep[:4]) + list(same[:4]):
+        np.testing.assert_array_equal(keep[s], _expected_keep(states[s][0], 0, lookahead))
+
+
+def _two_agents_side_by_side(linked: bool):
+    env = make_env("obstacles-3", n_obstacles=0)
+    space = env.observation_space(env.possible_agents[0])
+    obs, _ = env.reset(seed=0)
+    batch = stack_observations(obs, env.possible_agents)
+    team = batch["team_obs"].copy()
+    team[:, 0, 0:2], team[:, 1, 0:2], team[:, 2, 0:2] = (0.0, 0.0), (0.15, 0.0), (-0.8, -0.8)
+    team[:, :, 2:4] = 0.0
+    adjacency = np.eye(3, dtype=np.float32)[None].repeat(3, axis=0)
+    if linked:
+        adjacency[:, 0, 1] = adjacency[:, 1, 0] = 1.0
+    batch = {**batch, "team_obs": team, "adjacency": adjacency}
+    return _prepared(batch, space)
+
+
+def test_teammate_filter_reads_only_linked_teammates():
+    # agent 0 at the origin, agent 1 at rest 0.15 along +x (contact below 0.1): +x ends 0.05
+    # from agent 1; staying is 0.05 from where agent 1's -x would take it
+    prepared = _two_agents_side_by_side(linked=True)
+    keep = safe_actions(prepared, 3, teammates="reach")[0].tolist()
+    assert keep == [False, True, False, True, True]  # -x, -y, +y stay clear
+    velocity = safe_actions(prepared, 3, teammates="velocity")[0].tolist()
+    assert velocity == [True, True, False, True, True]  # agent 1 at rest: only +x is close
+    unlinked = _two_agents_side_by_side(linked=False)
+    assert safe_actions(unlinked, 3, teammates="reach")[0].all()
+
+
+def test_settings_are_validated():
+    assert validate_safety_mask(None) is None
+    assert validate_safety_mask({})["lookahead"] == 6
+    for bad, match in [
+        ({"lookahed": 3}, "unknown key"),
+        ({"lookahead": 0}, "lookahead"),
+        ({"lookahead": 2.5}, "lookahead"),
+        ({"teammates": "all"}, "teammates"),
+        ({"margin": -0.1}, "margin"),
+        ({"step_size": 0}, "step_size"),
+        ([1, 2], "need a dict"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            validate_safety_mask(bad)
+
+
+@pytest.fixture(scope="module")
+def shielded(tmp_path_factory):
+    source = pretrained_path("mafcoa", "obstacles-3")
+    target = tmp_path_factory.mktemp("shield") / "shielded.zip"
+    shield_checkpoint(source, target, {"lookahead": 3})
+    return PPO.load(source, device="cpu"), PPO.load(target, device="cpu")
+
+
+def test_shielded_checkpoint_keeps_weights_and_saves_the_mask(shielded):
+    plain, masked = shielded
+    assert plain.policy.safety_mask is None
+    assert masked.policy.safety_mask == validate_safety_mask({"lookahead": 3})
+    for (name, a), b in zip(plain.policy.state_dict().items(), masked.policy.state_dict().values()):
+        assert torch.equal(a, b), name
+
+
+def test_masked_policy_acts_only_within_the_mask(shielded):
+    plain, masked = shielded
+    batches = [batch for _, batch in _crowded_states(30, seed=5)]
+    batch = {k: np.concatenate([b[k] for b in batches]) for k in batches[0]}
+    obs = obs_as_tensor(batch, "cpu")
+    keep = masked.policy.safe_actions(obs)
+    assert (~keep).any()  # some actions are masked in these states
+    plain_actions, _ = plain.predict(batch, deterministic=True)
+    masked_actions, _ = masked.predict(batch, deterministic=True)
+    rows = np.arange(len(masked_actions))
+    assert keep[rows, masked_actions].all()
+    free = keep[rows, plain_actions].numpy()
+    np.testing.assert_array_equal(masked_actions[free], plain_actions[free])  # same where allowed
+    assert (masked_actions != plain_actions).any()
+    torch.manual_seed(0)
+    actions, _, log_prob = masked.policy(obs)  # PPO's rollout path samples within the mask too
+    assert keep[rows, actions.numpy()].all()
+    _, log_masked, entropy = masked.policy.evaluate_actions(obs, torch.zeros(len(rows)))
+    blocked = ~keep[:, 0]
+    assert (log_masked[blocked] < -1e6).all() and torch.isfinite(entropy).all()
+    assert torch.isfinite(log_prob).all()
+
+
+def test_shield_refuses_corrupt_zips_and_policies_without_the_option(tmp_path):
+    corrupt = tmp_path / "corrupt.zip"
+    corrupt.write_bytes(b"not a zip")
+    with pytest.raises(CheckpointError):
+        shield_checkpoint(corrupt, tmp_path / "out.zip", {})
+    assert not (tmp_path / "out.zip").exists()
+    assert issubclass(
+        PPO.load(pretrained_path("original", "obstacles-3")).policy.__class__, SafetyMaskMixin
+    )
+
+
+def test_shield_cli(tmp_path, capsys):
+    source = str(pretrained_path("ippo", "obstacles-3"))
+    out = tmp_path / "ippo_shielded.zip"
+    assert cli_main(["shield", source, "--out", str(out), "--set", "lookahead=2"]) == 0
+    assert PPO.load(out, device="cpu").policy.safety_mask["lookahead"] == 2
+    assert cli_main(["shield", str(out), "--out", str(out), "--remove"]) == 0
+    assert PPO.load(out, device="cpu").policy.safety_mask is None
+    assert cli_main(["shield", source, "--out", str(out), "--set", "lookahed=2"]) == 2
+    assert "unknown key" in capsys.readouterr().err
+    assert cli_main(["shield", source, "--out", str(out), "--set", "lookahead"]) == 2
+    assert "--set 'lookahead': expected key=value" in capsys.readouterr().err
+
+
+def test_obstacle_steps_bounce_off_the_walls_as_in_the_env():
+    from sb3_mafcoa.safety import _advance
+
+    env = make_env("obstacles-3", n_obstacles=12)
+    env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    env.obstacle_pos = rng.uniform(-0.95, 0.95, size=(12, 2))  # many within a step of a wall
+    pos = torch.as_tensor(env.obstacle_pos)
+    vel = torch.as_tensor(env.obstacle_vel)
+    radius = torch.as_tensor(env.obstacle_radius)
+    bounced = 0
+    for _ in range(5):
+        pos, vel = _advance(pos, vel, radius)
+        before = env.obstacle_vel.copy()
+        env._move_obstacles()
+        bounced += int((np.sign(before) != np.sign(env.obstacle_vel)).any())
+        np.testing.assert_allclose(pos.numpy(), env.obstacle_pos, atol=1e-12)
+        np.testing.assert_allclose(vel.numpy(), env.obstacle_vel, atol=1e-12)
+    assert bounced >= 1
