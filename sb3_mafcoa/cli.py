@@ -213,7 +213,16 @@ def cmd_shield(args: argparse.Namespace) -> int:
 
     if args.remove and args.set:
         raise ConfigError("shield: give --set or --remove, not both")
+    if (args.out is None) == (args.ship is None):
+        raise ConfigError("shield: give exactly one of --out and --ship")
     settings = None if args.remove else _env_kwargs(args.set, "--set")
+    if args.ship:
+        from sb3_mafcoa.ship import ship_shielded
+
+        if settings is None:
+            raise ConfigError("shield: --ship needs a mask (not --remove)")
+        print(json.dumps(ship_shielded(args.model, args.ship, settings, args.episodes), indent=2))
+        return 0
     model = shield_checkpoint(args.model, args.out, settings)
     print(f"wrote {args.out}: {args.model} with safety_mask={model.policy.safety_mask}")
     return 0
@@ -412,7 +421,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="copy a checkpoint with the safety mask (sb3_mafcoa.safety) in its policy",
     )
     p.add_argument("model", help="checkpoint zip")
-    p.add_argument("--out", required=True, help="zip to write (the weights are unchanged)")
+    p.add_argument("--out", help="zip to write (the weights are unchanged)")
+    p.add_argument(
+        "--ship",
+        metavar="NAME",
+        help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
+        "(MODEL must be a shipped checkpoint)",
+    )
+    p.add_argument("--episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.add_argument(
         "--set",
         action="append",

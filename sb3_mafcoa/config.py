@@ -101,7 +101,11 @@ class TrainConfig:
         algo_spec(self.algo)
         from envs.scenarios import scenario_config
 
-        scenario_config(self.scenario, **self.env_kwargs)  # validates name and overrides
+        env_config = scenario_config(self.scenario, **self.env_kwargs)  # validates overrides
+        if self.policy_kwargs.get("safety_mask") is not None:
+            self.policy_kwargs["safety_mask"] = _checked_safety_mask(
+                self.policy_kwargs["safety_mask"], env_config
+            )
         if self.imitation is not None and self.n_timesteps == 0:
             pass  # a warm start only: no PPO after it
         elif (
@@ -151,6 +155,29 @@ class TrainConfig:
 
     def save(self, path: Path) -> None:
         path.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+
+def _checked_safety_mask(settings: Any, env_config: Any) -> dict[str, Any]:
+    """``policy_kwargs.safety_mask`` with the env's agent radius and step filled in; refuses
+    the ``mpe`` dynamics and settings that contradict the env (sb3_mafcoa.safety)."""
+    from sb3_mafcoa.safety import validate_safety_mask
+
+    if env_config.dynamics != "kinematic":
+        raise ConfigError(
+            f"policy_kwargs.safety_mask needs dynamics=kinematic, not {env_config.dynamics!r}"
+        )
+    if not isinstance(settings, dict):
+        raise ConfigError(f"policy_kwargs.safety_mask={settings!r}: need a mapping or null")
+    env_values = {"agent_radius": env_config.agent_radius, "step_size": env_config.step_size}
+    for key, value in env_values.items():
+        if key in settings and settings[key] != value:
+            raise ConfigError(
+                f"policy_kwargs.safety_mask.{key}={settings[key]!r} but the env's is {value!r}"
+            )
+    try:
+        return validate_safety_mask({**settings, **env_values})
+    except ValueError as exc:
+        raise ConfigError(f"policy_kwargs.{exc}") from exc
 
 
 def _hint(key: str, names: list[str]) -> str:

@@ -211,3 +211,46 @@ def ship(
     manifest[name] = entry
     atomic_write_json(manifest, manifest_path)
     return entry
+
+
+def ship_shielded(
+    source: str | Path, name: str, settings: dict[str, Any], episodes: int = 100
+) -> dict[str, Any]:
+    """Ship a shipped checkpoint again with the safety mask (:mod:`sb3_mafcoa.safety`) in its
+    policy: ``checkpoints/<name>.zip`` holds ``source``'s weights unchanged, and its manifest
+    entry holds ``source``'s commands, then the ``shield`` command, and its own evaluations (on
+    ``source``'s evaluation env).
+
+    :raises ValueError: ``source`` is not a shipped checkpoint, or ``name`` is ``source``'s own.
+    """
+    from sb3_mafcoa.model_io import shield_checkpoint
+
+    source = Path(source)
+    entry = shipped_entry(source)
+    if entry is None:
+        raise ValueError(f"{source} is not a shipped checkpoint (sb3_mafcoa/checkpoints/*.zip)")
+    if name == source.stem:
+        raise ValueError(f"--ship {name}: give the shielded copy its own name")
+    target = CHECKPOINT_DIR / f"{name}.zip"
+    model = shield_checkpoint(source, target, settings)
+    scenario, eval_env = entry["test"]["scenario"], entry["test"]["env_kwargs"]
+    full, _ = evaluate(model, scenario, episodes, 1000, **eval_env)
+    small, _ = evaluate(model, scenario, TEST_EPISODES, TEST_SEED, **eval_env)
+    flags = " ".join(f"--set {k}={v}" for k, v in settings.items())
+    command = f"python -m sb3_mafcoa shield {portable(source)} --ship {name} {flags}".strip()
+    shielded = {
+        **{k: entry.get(k) for k in ("agent_steps", "train_wall_s", "imitation_agent_steps")},
+        "imitation_wall_s": entry.get("imitation_wall_s"),
+        "file": target.name,
+        "from": portable(source),
+        "command": command,
+        "commands": list(entry.get("commands") or [entry["command"]]) + [command],
+        "safety_mask": model.policy.safety_mask,
+        "evaluation": asdict(full),
+        "test": {**entry["test"], "success_rate": small.success_rate},
+    }
+    manifest_path = CHECKPOINT_DIR / "MANIFEST.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest[name] = shielded
+    atomic_write_json(manifest, manifest_path)
+    return shielded

@@ -201,6 +201,8 @@ def test_shield_refuses_corrupt_zips_and_policies_without_the_option(tmp_path):
 def test_shield_cli(tmp_path, capsys):
     source = str(pretrained_path("ippo", "obstacles-3"))
     out = tmp_path / "ippo_shielded.zip"
+    assert cli_main(["shield", source]) == 2
+    assert "exactly one of --out and --ship" in capsys.readouterr().err
     assert cli_main(["shield", source, "--out", str(out), "--set", "lookahead=2"]) == 0
     assert PPO.load(out, device="cpu").policy.safety_mask["lookahead"] == 2
     assert cli_main(["shield", str(out), "--out", str(out), "--remove"]) == 0
@@ -230,3 +232,49 @@ def test_obstacle_steps_bounce_off_the_walls_as_in_the_env():
         np.testing.assert_allclose(pos.numpy(), env.obstacle_pos, atol=1e-12)
         np.testing.assert_allclose(vel.numpy(), env.obstacle_vel, atol=1e-12)
     assert bounced >= 1
+
+
+def test_train_config_fills_the_mask_from_the_env_and_refuses_contradictions():
+    from sb3_mafcoa.config import ConfigError, load_config
+
+    config = load_config(
+        "mafcoa", "obstacles-3", overrides=["policy_kwargs.safety_mask={lookahead: 4}"]
+    )
+    assert config.policy_kwargs["safety_mask"]["lookahead"] == 4
+    assert config.policy_kwargs["safety_mask"]["step_size"] == 0.1
+    for overrides, match in [
+        (["policy_kwargs.safety_mask={}", "env_kwargs={dynamics: mpe}"], "dynamics=kinematic"),
+        (["policy_kwargs.safety_mask={step_size: 0.2}"], "env's is 0.1"),
+        (["policy_kwargs.safety_mask={teammates: everyone}"], "teammates"),
+    ]:
+        with pytest.raises(ConfigError, match=match):
+            load_config("mafcoa", "obstacles-3", overrides=overrides)
+
+
+def test_ship_shielded_writes_the_zip_and_a_manifest_entry(tmp_path, monkeypatch):
+    import json
+    import shutil
+
+    import sb3_mafcoa.ship as ship_module
+
+    shipped = pretrained_path("mafcoa", "obstacles-3").parent
+    folder = tmp_path / "checkpoints"
+    folder.mkdir()
+    shutil.copy(shipped / "mafcoa_obstacles-3.zip", folder)
+    shutil.copy(shipped / "MANIFEST.json", folder)
+    monkeypatch.setattr(ship_module, "CHECKPOINT_DIR", folder)
+    source = folder / "mafcoa_obstacles-3.zip"
+    entry = ship_module.ship_shielded(source, "mafcoa-shielded_obstacles-3", {"lookahead": 2}, 2)
+    manifest = json.loads((folder / "MANIFEST.json").read_text())
+    assert manifest["mafcoa-shielded_obstacles-3"] == json.loads(json.dumps(entry))
+    assert manifest["mafcoa_obstacles-3"]["file"] == "mafcoa_obstacles-3.zip"  # kept
+    assert entry["commands"][-1] == entry["command"]
+    assert entry["command"].endswith("--ship mafcoa-shielded_obstacles-3 --set lookahead=2")
+    assert entry["commands"][:-1] == manifest["mafcoa_obstacles-3"]["commands"]
+    assert entry["evaluation"]["episodes"] == 2 and entry["safety_mask"]["lookahead"] == 2
+    model = PPO.load(folder / "mafcoa-shielded_obstacles-3.zip", device="cpu")
+    assert model.policy.safety_mask == entry["safety_mask"]
+    with pytest.raises(ValueError, match="not a shipped checkpoint"):
+        ship_module.ship_shielded(tmp_path / "elsewhere.zip", "x_obstacles-3", {})
+    with pytest.raises(ValueError, match="its own name"):
+        ship_module.ship_shielded(source, "mafcoa_obstacles-3", {})
