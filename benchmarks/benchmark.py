@@ -1,7 +1,7 @@
 """Speed and memory figures of sb3_mafcoa, each beside a reference measured in the same run.
 
     python benchmarks/benchmark.py                 # everything
-    python benchmarks/benchmark.py --only env      # one section: env, gat, learn, scale, memory, procs, latency
+    python benchmarks/benchmark.py --only env      # one section: env, gat, learn, scale, memory, procs, latency, shield
 
 Sections:
   env      formation_v0 agent-steps/s with random actions (N=3, 6; 0 and 12 obstacles), one env,
@@ -15,6 +15,8 @@ Sections:
   procs    vec-env stepping with n_procs=2 over n_procs=1.
   latency  deterministic decisions (one agent, one team; no grad), microseconds, actor path
            against the whole extractor.
+  shield   a team's deterministic decision with the safety mask (sb3_mafcoa.safety) against the
+           same policy without it, 12 obstacles.
 mpe2 is optional (pip install .[bench]); without it the env section says so.
 """
 
@@ -357,7 +359,40 @@ def section_latency(repeats: int = 300) -> None:
             )
 
 
-SECTIONS = ("env", "gat", "learn", "scale", "memory", "procs", "latency")
+def section_shield(repeats: int = 200) -> None:
+    from sb3_mafcoa import MAFCOAPolicy
+    from sb3_mafcoa.evaluation import stack_observations
+
+    print("\n## shield: a team's deterministic decision, microseconds (median), 12 obstacles")
+    print(
+        "| N | no mask | mask, lookahead 1 | mask, lookahead 6 (default) | lookahead 6 / no mask |\n"
+        "|---|---|---|---|---|"
+    )
+    for n in (3, 6):
+        env = make_env(f"obstacles-{n}", n_obstacles=12)
+        obs, _ = env.reset(seed=0)
+        for _ in range(5):
+            obs, *_ = env.step({a: 0 for a in env.agents})
+        batch = stack_observations(obs, env.possible_agents)
+        spaces = (env.observation_space("agent_0"), env.action_space("agent_0"))
+        policies = []
+        for mask in (None, {"lookahead": 1}, {}):
+            torch.manual_seed(0)
+            policy = MAFCOAPolicy(*spaces, lambda _: 3e-4, safety_mask=mask)
+            policy.set_training_mode(False)
+            policies.append(policy)
+        with torch.no_grad():
+            plain, shallow, deep = _interleaved_median_ms(
+                [lambda p=p, b=batch: p.predict(b, deterministic=True) for p in policies], repeats
+            )
+        print(
+            f"| {n} | {plain * 1e3:,.0f} | {shallow * 1e3:,.0f} | {deep * 1e3:,.0f} "
+            f"| {deep / plain:.2f} |",
+            flush=True,
+        )
+
+
+SECTIONS = ("env", "gat", "learn", "scale", "memory", "procs", "latency", "shield")
 
 
 def main() -> None:
@@ -385,6 +420,8 @@ def main() -> None:
         section_procs(args.seconds)
     if "latency" in chosen:
         section_latency()
+    if "shield" in chosen:
+        section_shield()
 
 
 if __name__ == "__main__":

@@ -34,7 +34,11 @@ def _policy_for(
     env = make_env(scenario, **env_kwargs)
     if model_path is None:
         return make_expert(expert, env.config), expert
-    return load_model(model_path, env.observation_space(env.possible_agents[0])), model_path
+    model = load_model(model_path, env.observation_space(env.possible_agents[0]))
+    mask = getattr(model.policy, "safety_mask", None)
+    if mask is not None:  # not the paper's model alone: say so wherever its results are printed
+        print(f"note: {model_path} acts through the safety mask {mask}", file=sys.stderr)
+    return model, model_path
 
 
 def _scenario_of(args: argparse.Namespace) -> str:

@@ -9,7 +9,11 @@ SCRIPT = Path(__file__).parent.parent / "benchmarks" / "benchmark.py"
 
 def test_benchmark_env_and_latency_sections_print_tables():
     out = subprocess.run(
-        [sys.executable, str(SCRIPT), "--only", "env", "--only", "latency", "--seconds", "0.2"],
+        [
+            sys.executable,
+            str(SCRIPT),
+            *("--only", "env", "--only", "latency", "--only", "shield", "--seconds", "0.2"),
+        ],
         capture_output=True,
         text=True,
         timeout=300,
@@ -18,6 +22,7 @@ def test_benchmark_env_and_latency_sections_print_tables():
     assert "| formation_v0 | 6 | 12 |" in out
     assert "| mpe2 simple_formation_v2 | 6 |" in out
     assert "| 3 | 1 |" in out and "| 6 | 6 |" in out
+    assert "## shield" in out and out.count("| 6 | ") >= 2
 
 
 def test_benchmark_gat_section_checks_and_prints_both_layers():

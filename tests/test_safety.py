@@ -278,3 +278,13 @@ def test_ship_shielded_writes_the_zip_and_a_manifest_entry(tmp_path, monkeypatch
         ship_module.ship_shielded(tmp_path / "elsewhere.zip", "x_obstacles-3", {})
     with pytest.raises(ValueError, match="its own name"):
         ship_module.ship_shielded(source, "mafcoa_obstacles-3", {})
+
+
+def test_evaluate_says_when_a_checkpoint_acts_through_the_mask(capsys):
+    shielded = str(pretrained_path("mafcoa-shielded", "obstacles-3"))
+    args = ["--scenario", "obstacles-3", "--episodes", "1", "--obstacles", "3"]
+    assert cli_main(["evaluate", "--model", shielded, *args]) == 0
+    assert "acts through the safety mask" in capsys.readouterr().err
+    plain = str(pretrained_path("mafcoa", "obstacles-3"))
+    assert cli_main(["evaluate", "--model", plain, *args]) == 0
+    assert "safety mask" not in capsys.readouterr().err

@@ -50,7 +50,12 @@ def pooled(name: str, stems: tuple[str, str, str]) -> list[tuple[int, int]]:
     """(successes, episodes) at 12 obstacles on the fresh, Table 1 and selection seeds."""
     fresh_stem, table_stem, select_stem = stems
     fresh = _only(_load(fresh_stem), name, "algo")
-    table = _only([r for r in _load(table_stem) if r["n_obstacles"] == 12], name, "algo")
+    table_rows = _load(table_stem)
+    table = _only(
+        [r for r in table_rows if r["n_obstacles"] == 12 and r["n_agents"] == fresh["n_agents"]],
+        name,
+        "algo",
+    )
     select = _only(_load(select_stem), name, "name")
     return [
         (round(fresh["success_rate"] * fresh["episodes"]), fresh["episodes"]),
