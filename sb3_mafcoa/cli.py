@@ -17,7 +17,7 @@ import yaml
 
 from envs.experts import EXPERTS
 from sb3_mafcoa.algos import ALGOS
-from sb3_mafcoa.config import ConfigError, load_config
+from sb3_mafcoa.config import ConfigError, load_config, yaml_numbers
 from sb3_mafcoa.model_io import CheckpointError
 
 DEFAULT_SCENARIO = "formation-3"
@@ -61,7 +61,7 @@ def _env_kwargs(items: Sequence[str] | None, flag: str = "--env") -> dict[str, A
         if "=" not in text:
             raise ConfigError(f"{flag} {text!r}: expected key=value (e.g. n_obstacles=6)")
         key, value = text.split("=", 1)
-        out[key] = yaml.safe_load(value)
+        out[key] = yaml_numbers(yaml.safe_load(value))
     return out
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import inspect
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -139,9 +140,12 @@ class TrainConfig:
             if not isinstance(self.imitation, dict):
                 raise ConfigError(f"imitation={self.imitation!r}: must be a mapping or null")
             self.imitation = imitation_settings(self.imitation)
-        for key in self.ppo:
+        for key, value in self.ppo.items():
             if key not in PPO_KEYS:
                 raise ConfigError(f"unknown PPO key ppo.{key}{_hint(key, PPO_KEYS)}")
+            numeric = isinstance(PPO_DEFAULTS.get(key), (int, float))
+            if numeric and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise ConfigError(f"ppo.{key}={value!r}: must be a number")
         self.ppo = {**PPO_DEFAULTS, **self.ppo}
 
     @property
@@ -204,12 +208,27 @@ def shipped_config_path(algo: str, scenario: str) -> Path | None:
     return None
 
 
+_YAML11_FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
+
+
+def yaml_numbers(value: Any) -> Any:
+    """``value`` with YAML 1.1's unread floats made numbers: PyYAML reads ``1e-4`` (no dot) as the
+    string ``"1e-4"``; nested mappings and lists too."""
+    if isinstance(value, str) and _YAML11_FLOAT.match(value.strip()):
+        return float(value)
+    if isinstance(value, dict):
+        return {k: yaml_numbers(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [yaml_numbers(v) for v in value]
+    return value
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
     """``"ppo.learning_rate=1e-4"`` -> (["ppo", "learning_rate"], 1e-4) (value parsed as YAML)."""
     if "=" not in text:
         raise ConfigError(f"override {text!r}: expected key=value (e.g. ppo.n_epochs=8)")
     key, value = text.split("=", 1)
-    return key.strip().split("."), yaml.safe_load(value)
+    return key.strip().split("."), yaml_numbers(yaml.safe_load(value))
 
 
 def load_config(
@@ -224,7 +243,7 @@ def load_config(
     if path is not None:
         if not path.is_file():
             raise ConfigError(f"config file {path} not found")
-        loaded = yaml.safe_load(path.read_text()) or {}
+        loaded = yaml_numbers(yaml.safe_load(path.read_text()) or {})
         if not isinstance(loaded, dict):
             raise ConfigError(f"{path}: expected a mapping of keys")
         _check_keys(loaded, str(path))

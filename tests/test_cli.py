@@ -261,3 +261,18 @@ def test_checkpoint_for_other_team_size_cli(tmp_path):
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "checkpoint is for 3 agents, env has 6" in proc.stderr
+
+
+def test_overrides_read_floats_without_a_dot_as_numbers():
+    # PyYAML reads 3e-5 as a string (YAML 1.1); it reached SB3's schedule and failed there
+    from sb3_mafcoa.config import ConfigError, load_config
+
+    config = load_config(
+        "mafcoa",
+        "obstacles-3",
+        overrides=["ppo.learning_rate=3e-5", "imitation={learning_rate: 1E-3, expert: planner}"],
+    )
+    assert config.ppo["learning_rate"] == 3e-5
+    assert config.imitation["learning_rate"] == 1e-3
+    with pytest.raises(ConfigError, match="ppo.learning_rate='fast': must be a number"):
+        load_config("mafcoa", "obstacles-3", overrides=["ppo.learning_rate=fast"])
