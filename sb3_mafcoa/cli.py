@@ -55,7 +55,8 @@ def _scenario_of(args: argparse.Namespace) -> str:
     return DEFAULT_SCENARIO
 
 
-def _env_kwargs(items: Sequence[str] | None, flag: str = "--env") -> dict[str, Any]:
+def _key_values(items: Sequence[str] | None, flag: str = "--env") -> dict[str, Any]:
+    """``KEY=VALUE`` flags (``--env``, ``shield --set``) as a dict, each value read as YAML."""
     out: dict[str, Any] = {}
     for text in items or []:
         if "=" not in text:
@@ -93,7 +94,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from sb3_mafcoa.evaluation import MARKDOWN_HEADER, evaluate, write_summaries
 
     scenario = _scenario_of(args)
-    kwargs = _env_kwargs(args.env)
+    kwargs = _key_values(args.env)
     counts = args.obstacles or [None]
     summaries = []
     print(MARKDOWN_HEADER)
@@ -117,7 +118,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     from sb3_mafcoa.evaluation import run_episode
 
     scenario = _scenario_of(args)
-    kwargs = _env_kwargs(args.env)
+    kwargs = _key_values(args.env)
     policy, _ = _policy_for(args.model, scenario, kwargs, args.expert)
     env = make_env(scenario, render_mode="rgb_array", **kwargs)
     frames: list = []
@@ -134,7 +135,7 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
     from sb3_mafcoa.diagnosis import MARKDOWN_HEADER, regret_report
 
     scenario = _scenario_of(args)
-    kwargs = _env_kwargs(args.env)
+    kwargs = _key_values(args.env)
     if args.obstacles is not None:
         kwargs["n_obstacles"] = args.obstacles
     policy, name = _policy_for(args.model, scenario, kwargs, args.expert)
@@ -206,7 +207,7 @@ def cmd_ship(args: argparse.Namespace) -> int:
     from sb3_mafcoa.ship import ship
 
     entry = ship(
-        args.run, args.model, args.name, args.scenario, _env_kwargs(args.env), args.episodes
+        args.run, args.model, args.name, args.scenario, _key_values(args.env), args.episodes
     )
     print(json.dumps(entry, indent=2))
     return 0
@@ -219,7 +220,7 @@ def cmd_shield(args: argparse.Namespace) -> int:
         raise ConfigError("shield: give --set or --remove, not both")
     if (args.out is None) == (args.ship is None):
         raise ConfigError("shield: give exactly one of --out and --ship")
-    settings = None if args.remove else _env_kwargs(args.set, "--set")
+    settings = None if args.remove else _key_values(args.set, "--set")
     if args.ship:
         from sb3_mafcoa.ship import ship_shielded
 

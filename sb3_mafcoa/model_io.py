@@ -134,11 +134,9 @@ def load_model(
     return PPO.load(path, device=device, **kwargs)
 
 
-def shield_checkpoint(
-    source: str | Path, target: str | Path, settings: dict[str, Any] | None
-) -> PPO:
-    """Write ``target``: ``source``'s model (weights, optimiser, everything) with the policy's
-    ``safety_mask`` set to ``settings`` (``None`` removes it), atomically.
+def load_shielded(source: str | Path, settings: dict[str, Any] | None) -> PPO:
+    """``source``'s model (weights, optimiser, everything) with the policy's ``safety_mask`` set
+    to ``settings`` (``None``: none).
 
     :raises CheckpointError: missing/corrupt ``source``, or a policy without the mask option.
     :raises ValueError: bad mask settings (from :func:`~sb3_mafcoa.safety.validate_safety_mask`).
@@ -147,13 +145,22 @@ def shield_checkpoint(
 
     checkpoint_spaces(source)
     settings = validate_safety_mask(settings)
-    model = PPO.load(source, device="cpu")
-    if not isinstance(model.policy, SafetyMaskMixin):
+    data, _, _ = load_from_zip_file(source, device="cpu")
+    policy_class = data["policy_class"]
+    if not (isinstance(policy_class, type) and issubclass(policy_class, SafetyMaskMixin)):
         raise CheckpointError(
-            f"checkpoint {source}: policy {type(model.policy).__name__} has no safety mask option"
+            f"checkpoint {source}: policy {getattr(policy_class, '__name__', policy_class)} "
+            "has no safety mask option"
         )
-    kwargs = {**model.policy_kwargs, "safety_mask": settings}
-    model = PPO.load(source, device="cpu", custom_objects={"policy_kwargs": kwargs})
+    kwargs = {**data.get("policy_kwargs", {}), "safety_mask": settings}
+    return PPO.load(source, device="cpu", custom_objects={"policy_kwargs": kwargs})
+
+
+def shield_checkpoint(
+    source: str | Path, target: str | Path, settings: dict[str, Any] | None
+) -> PPO:
+    """Write ``target`` atomically: :func:`load_shielded` of ``source`` with ``settings``."""
+    model = load_shielded(source, settings)
     atomic_save(model, target)
     return model
 

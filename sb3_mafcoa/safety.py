@@ -27,7 +27,8 @@ while a mask inside the policy works with SB3's PPO, the DAgger warm start and e
 evaluation tool unchanged.
 
 The ``mpe`` dynamics are not supported (the next position depends on the velocity's history
-in a way the mask would have to model); :func:`validate_safety_mask` refuses them.
+in a way the mask would have to model); a training config refuses them
+(``sb3_mafcoa.config``), and the mask's settings do not name the dynamics.
 """
 
 from __future__ import annotations

@@ -206,6 +206,11 @@ def ship(
             "success_rate": small.success_rate,
         },
     }
+    return _record(name, entry)
+
+
+def _record(name: str, entry: dict[str, Any]) -> dict[str, Any]:
+    """Write ``entry`` under ``name`` into ``checkpoints/MANIFEST.json`` (atomically)."""
     manifest_path = CHECKPOINT_DIR / "MANIFEST.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
     manifest[name] = entry
@@ -239,8 +244,10 @@ def ship_shielded(
     flags = " ".join(f"--set {k}={v}" for k, v in settings.items())
     command = f"python -m sb3_mafcoa shield {portable(source)} --ship {name} {flags}".strip()
     shielded = {
-        **{k: entry.get(k) for k in ("agent_steps", "train_wall_s", "imitation_agent_steps")},
-        "imitation_wall_s": entry.get("imitation_wall_s"),
+        **{
+            k: entry.get(k)
+            for k in ("agent_steps", "train_wall_s", "imitation_agent_steps", "imitation_wall_s")
+        },
         "file": target.name,
         "from": portable(source),
         "command": command,
@@ -249,8 +256,4 @@ def ship_shielded(
         "evaluation": asdict(full),
         "test": {**entry["test"], "success_rate": small.success_rate},
     }
-    manifest_path = CHECKPOINT_DIR / "MANIFEST.json"
-    manifest = json.loads(manifest_path.read_text())
-    manifest[name] = shielded
-    atomic_write_json(manifest, manifest_path)
-    return shielded
+    return _record(name, shielded)

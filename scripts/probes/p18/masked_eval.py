@@ -16,6 +16,7 @@ import yaml
 from stable_baselines3 import PPO
 
 from sb3_mafcoa.evaluation import evaluate
+from sb3_mafcoa.model_io import load_shielded
 
 
 def breakdown(results) -> dict[str, float]:
@@ -31,13 +32,19 @@ def breakdown(results) -> dict[str, float]:
     }
 
 
-def main() -> None:
+def probe_parser(seed: int, episodes: int) -> argparse.ArgumentParser:
+    """The arguments P18's probes share: a checkpoint, its scenario and the seeded episodes."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", required=True)
     ap.add_argument("--scenario", required=True)
     ap.add_argument("--obstacles", type=int, default=12)
-    ap.add_argument("--seed", type=int, default=7000)
-    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=seed)
+    ap.add_argument("--episodes", type=int, default=episodes)
+    return ap
+
+
+def main() -> None:
+    ap = probe_parser(seed=7000, episodes=100)
     ap.add_argument("--mask", action="append", default=[], help="YAML dict of safety_mask settings")
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--out")
@@ -45,10 +52,12 @@ def main() -> None:
     arms = ([] if args.no_baseline else [None]) + [yaml.safe_load(m) for m in args.mask]
     rows = []
     for settings in arms:
-        model = PPO.load(args.model, device="cpu")
-        if settings is not None:
-            kwargs = {**model.policy_kwargs, "safety_mask": settings}
-            model = PPO.load(args.model, device="cpu", custom_objects={"policy_kwargs": kwargs})
+        # the baseline arm runs the checkpoint as saved (with its own mask, if it has one)
+        model = (
+            PPO.load(args.model, device="cpu")
+            if settings is None
+            else load_shielded(args.model, settings)
+        )
         start = time.perf_counter()
         _, results = evaluate(
             model, args.scenario, args.episodes, args.seed, n_obstacles=args.obstacles

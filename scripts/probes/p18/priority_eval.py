@@ -12,7 +12,6 @@ seeded episodes.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -25,11 +24,12 @@ from stable_baselines3.common.preprocessing import preprocess_obs
 
 from envs.formation.formation import ACTION_DIRECTIONS
 from sb3_mafcoa.evaluation import evaluate
+from sb3_mafcoa.model_io import load_shielded
 from sb3_mafcoa.obs_utils import agent_index
 from sb3_mafcoa.safety import safe_actions
 
 sys.path.insert(0, str(Path(__file__).parent))
-from masked_eval import breakdown  # noqa: E402
+from masked_eval import breakdown, probe_parser  # noqa: E402
 
 
 class PriorityShield:
@@ -78,19 +78,9 @@ class PriorityShield:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--model", required=True)
-    ap.add_argument("--scenario", required=True)
-    ap.add_argument("--obstacles", type=int, default=12)
-    ap.add_argument("--seed", type=int, default=20000)
-    ap.add_argument("--episodes", type=int, default=300)
-    args = ap.parse_args()
-    base = PPO.load(args.model, device="cpu")
-    masked = PPO.load(
-        args.model,
-        device="cpu",
-        custom_objects={"policy_kwargs": {**base.policy_kwargs, "safety_mask": {}}},
-    )
+    args = probe_parser(seed=20000, episodes=300).parse_args()
+    base = load_shielded(args.model, None)
+    masked = load_shielded(args.model, {})
     for name, predictor in (
         ("reach (library default)", masked),
         ("priority", PriorityShield(base)),
