@@ -21,10 +21,11 @@ from envs.formation.formation import (
     MPE_MASS,
 )
 from envs.formation.geometry import assign_vertices
+from envs.least_cost import LeastCostExpert
 from envs.observations import agent_batch, require_whole_team
 
 
-class PotentialFieldController:
+class PotentialFieldController(LeastCostExpert):
     """Greedy one-step potential-field controller.
 
     Each agent predicts where each of the 5 actions takes it next step (under the env's
@@ -56,23 +57,15 @@ class PotentialFieldController:
         self.agent_margin = agent_margin
         self.agent_weight = agent_weight
 
-    def predict(
-        self,
-        observation: dict[str, Any],
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, None]:
-        """Actions for a batch of agent observations (or one agent's), like SB3's ``predict``."""
+    def costs(self, observation: dict[str, Any]) -> np.ndarray:
+        """The potential each of the 5 actions leads to next step ``(B, 5)`` (``(5,)`` for one
+        observation), whose argmin ``predict`` takes. A one-step greedy cost, not a cost-to-go
+        like the planner's ``action_costs``, so the DAgger soft labels do not read it."""
         obs, index, single = agent_batch(observation)
-        actions = np.array([self._act_one(obs, b, int(i)) for b, i in enumerate(index)])
-        return (actions[0] if single else actions), None
+        costs = np.stack([self._costs_one(obs, b, int(i)) for b, i in enumerate(index)])
+        return costs[0] if single else costs
 
-    def act(self, observations: dict[str, dict[str, Any]]) -> dict[str, int]:
-        """PettingZoo form: ``{agent: observation}`` -> ``{agent: action}``."""
-        return {a: int(self.predict(o)[0]) for a, o in observations.items()}
-
-    def _act_one(self, obs: dict[str, np.ndarray], b: int, i: int) -> int:
+    def _costs_one(self, obs: dict[str, np.ndarray], b: int, i: int) -> np.ndarray:
         cfg = self.config
         team = obs["team_obs"][b].astype(np.float64)
         pos, vel = team[:, 0:2], team[:, 2:4]
@@ -99,7 +92,7 @@ class PotentialFieldController:
             clear = np.linalg.norm(q[:, None] - others[None], axis=-1) - 2 * cfg.agent_radius
             push = np.maximum(self.agent_margin - clear, 0) / self.agent_margin
             cost += self.agent_weight * push.sum(axis=1)
-        return int(np.argmin(cost))
+        return cost
 
     def _next_positions(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
         cfg = self.config

@@ -9,7 +9,8 @@ from envs.controller import PotentialFieldController
 from envs.formation.config import FormationConfig
 from envs.planner import LatticePlanner
 
-#: name -> class; each has SB3's ``predict`` and takes the env's config first
+#: name -> class; each is a :class:`~envs.least_cost.LeastCostExpert` (SB3's ``predict``)
+#: and takes the env's config first
 EXPERTS: dict[str, type] = {
     "classical": PotentialFieldController,
     "planner": LatticePlanner,

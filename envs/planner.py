@@ -38,6 +38,7 @@ import numpy as np
 from envs.formation.config import FormationConfig
 from envs.formation.formation import ACTION_DIRECTIONS, DT
 from envs.formation.geometry import assign_vertices
+from envs.least_cost import LeastCostExpert
 from envs.observations import agent_batch, require_whole_team
 
 _MOVES = ACTION_DIRECTIONS.astype(np.int64)  # (5, 2) lattice steps of the actions
@@ -59,7 +60,7 @@ def reversed_team(observation: dict[str, Any]) -> dict[str, np.ndarray]:
     return {k: v[0] for k, v in out.items()} if single else out
 
 
-class LatticePlanner:
+class LatticePlanner(LeastCostExpert):
     """Prioritised receding-horizon planner over the kinematic action lattice.
 
     :param config: the env's config (dynamics must be ``"kinematic"``, ``ego_nodes`` None).
@@ -122,20 +123,10 @@ class LatticePlanner:
         u, v = np.meshgrid(side, side, indexing="ij")
         self._offsets = np.stack([u, v], axis=-1) * config.step_size  # (G, G, 2)
 
-    def predict(
-        self,
-        observation: dict[str, Any],
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, None]:
-        """Actions for a batch of agent observations (or one agent's), like SB3's ``predict``.
-
-        Each row is planned from that row alone, so rows need not come in whole teams.
-        """
-        costs = self.action_costs(observation)
-        actions = costs.argmin(axis=-1)
-        return (int(actions) if costs.ndim == 1 else actions), None
+    def costs(self, observation: dict[str, Any]) -> np.ndarray:
+        """:meth:`action_costs`, whose argmin ``predict`` takes. Each row is planned from that
+        row alone, so rows need not come in whole teams."""
+        return self.action_costs(observation)
 
     def action_costs(self, observation: dict[str, Any]) -> np.ndarray:
         """Cost-to-go of each of the 5 actions ``(B, 5)`` (``(5,)`` for one observation): the
@@ -154,10 +145,6 @@ class LatticePlanner:
         if self.average_orders:
             costs.append(self.action_costs(reversed_team(observation)))
         return np.stack(costs)
-
-    def act(self, observations: dict[str, dict[str, Any]]) -> dict[str, int]:
-        """PettingZoo form: ``{agent: observation}`` -> ``{agent: action}``."""
-        return {a: int(self.predict(o)[0]) for a, o in observations.items()}
 
     # ------------------------------------------------------------------ one agent
     def _costs_one(self, obs: dict[str, np.ndarray], b: int, i: int) -> np.ndarray:

@@ -56,9 +56,10 @@ QUICKSTART = [
 CHECKPOINT = [
     new_markdown_cell(
         "# Load a checkpoint and evaluate over obstacle counts\n\n"
-        "Loads a shipped pretrained MAFC-OA checkpoint (`sb3_mafcoa/pretrained/`), "
+        "Loads a shipped pretrained MAFC-OA checkpoint (`sb3_mafcoa/checkpoints/`), "
         "evaluates it and the classical controller for several obstacle counts, "
-        "and plots success against obstacle count."
+        "each also through the safety mask (`sb3_mafcoa/safety.py`: a hand-written shield "
+        "beside the policy, not the paper's model), and plots success against obstacle count."
     ),
     new_code_cell(
         "import os\n"
@@ -70,17 +71,24 @@ CHECKPOINT = [
         "from sb3_mafcoa.pretrained import available, pretrained_path\n"
         "from sb3_mafcoa.model_io import load_model\n"
         "print(available())\n"
-        "model = load_model(pretrained_path('mafcoa', 'obstacles-3'))"
+        "model = load_model(pretrained_path('mafcoa', 'obstacles-3'))\n"
+        "# the same weights with the safety mask in the policy (policy_kwargs['safety_mask'])\n"
+        "shielded = load_model(pretrained_path('mafcoa-shielded', 'obstacles-3'))\n"
+        "shielded.policy.safety_mask"
     ),
     new_code_cell(
-        "from envs.controller import PotentialFieldController\n"
         "from envs.scenarios import scenario_config\n"
         "from sb3_mafcoa.evaluation import evaluate\n"
-        "rows = {'MAFC-OA': [], 'classical': []}\n"
+        "from sb3_mafcoa.safety import make_evaluated_expert\n"
+        "policies = {'MAFC-OA': lambda k: model, 'MAFC-OA + mask': lambda k: shielded}\n"
+        "for name in ('classical', 'classical-shielded'):\n"
+        "    policies[name] = lambda k, name=name: make_evaluated_expert(\n"
+        "        name, scenario_config('obstacles-3', n_obstacles=k))\n"
+        "rows = {name: [] for name in policies}\n"
         "for k in COUNTS:\n"
-        "    rows['MAFC-OA'].append(evaluate(model, 'obstacles-3', EPISODES, 1000, n_obstacles=k)[0].success_rate)\n"
-        "    ctrl = PotentialFieldController(scenario_config('obstacles-3', n_obstacles=k))\n"
-        "    rows['classical'].append(evaluate(ctrl, 'obstacles-3', EPISODES, 1000, n_obstacles=k)[0].success_rate)\n"
+        "    for name, policy in policies.items():\n"
+        "        summary, _ = evaluate(policy(k), 'obstacles-3', EPISODES, 1000, n_obstacles=k)\n"
+        "        rows[name].append(summary.success_rate)\n"
         "rows"
     ),
     new_code_cell(

@@ -15,10 +15,10 @@ from typing import Any
 
 import yaml
 
-from envs.experts import EXPERTS
 from sb3_mafcoa.algos import ALGOS
 from sb3_mafcoa.config import ConfigError, load_config, yaml_numbers
 from sb3_mafcoa.model_io import CheckpointError
+from sb3_mafcoa.safety import expert_names
 
 DEFAULT_SCENARIO = "formation-3"
 
@@ -27,13 +27,13 @@ def _policy_for(
     model_path: str | None, scenario: str, env_kwargs: dict[str, Any], expert: str = "classical"
 ):
     """The policy to run: a checked checkpoint, or the expert ``expert`` when no model."""
-    from envs.experts import make_expert
     from envs.scenarios import make_env
     from sb3_mafcoa.model_io import load_model
+    from sb3_mafcoa.safety import make_evaluated_expert
 
     env = make_env(scenario, **env_kwargs)
     if model_path is None:
-        return make_expert(expert, env.config), expert
+        return make_evaluated_expert(expert, env.config), expert
     model = load_model(model_path, env.observation_space(env.possible_agents[0]))
     mask = getattr(model.policy, "safety_mask", None)
     if mask is not None:  # not the paper's model alone: say so wherever its results are printed
@@ -320,7 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(
             "--expert",
             default="classical",
-            choices=sorted(EXPERTS),
+            choices=sorted(expert_names()),
             help="hand-written policy run when no --model is given (default: classical)",
         )
         p.add_argument("--scenario", help="scenario (default: from the run's config.yml)")
@@ -366,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--experts",
         nargs="*",
         default=["classical"],
-        choices=sorted(EXPERTS),
+        choices=sorted(expert_names()),
         help="expert rows to add (default: classical; give none for checkpoints only)",
     )
     p.add_argument("--no-classical", action="store_true", help="leave out the classical controller")

@@ -20,7 +20,10 @@ anywhere its five actions could take it (``reach``).
 
 :class:`SafetyMaskMixin` puts the mask into a policy (``policy_kwargs={"safety_mask": {...}}``),
 so it is saved in the checkpoint and acts in ``predict``, PPO's rollouts and PPO's updates;
-``python -m sb3_mafcoa shield`` writes a copy of a trained checkpoint with a mask. SB3-contrib's
+``python -m sb3_mafcoa shield`` writes a copy of a trained checkpoint with a mask.
+:class:`ShieldedExpert` puts the same mask in front of a hand-written expert (the experts named
+``classical-shielded`` and ``planner-shielded`` in ``evaluate``, ``render`` and ``table``), a
+control for what the mask gives without a learned policy. SB3-contrib's
 ``MaskablePPO`` is not used: it takes the masks from the env (``action_masks()``), which the
 SuperSuit-flattened vec env does not forward, and needs its own algorithm and policy classes,
 while a mask inside the policy works with SB3's PPO, the DAgger warm start and every
@@ -35,6 +38,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.distributions import Distribution
@@ -44,6 +48,8 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import Tensor
 
 from envs.formation.formation import ACTION_DIRECTIONS, DT, N_ACTIONS
+from envs.least_cost import LeastCostExpert
+from envs.observations import agent_batch
 from sb3_mafcoa.obs_utils import agent_index, own_rows
 
 TEAMMATE_MODES = ("none", "velocity", "reach")
@@ -271,3 +277,67 @@ class SafetyMaskMixin(ActorCriticPolicy):
             self.mlp_extractor.forward_actor(pi_features),
             self.mlp_extractor.forward_critic(vf_features),
         )
+
+
+FLOAT_MAX = float(np.finfo(np.float64).max)
+#: the suffix that names an expert acting through the mask (``classical-shielded``)
+SHIELDED_SUFFIX = "-shielded"
+
+
+class ShieldedExpert(LeastCostExpert):
+    """A hand-written expert acting through the safety mask: each agent takes the cheapest of
+    the actions the mask keeps, by the expert's own :meth:`~envs.least_cost.LeastCostExpert.costs`.
+    A control for the masked checkpoints: what the mask gives without a learned policy.
+
+    :param expert: an expert of :data:`envs.experts.EXPERTS`.
+    :param n_agents: the team size (rows of ``team_obs``).
+    :param safety_mask: the mask's settings (:func:`validate_safety_mask`; ``{}`` for the
+        defaults).
+    """
+
+    def __init__(self, expert: LeastCostExpert, n_agents: int, safety_mask: dict[str, Any]) -> None:
+        self.expert = expert
+        self.n_agents = n_agents
+        self.safety_mask = validate_safety_mask(safety_mask)
+
+    def costs(self, observation: dict[str, Any]) -> np.ndarray:
+        """The expert's costs, ``inf`` for the actions the mask removes (an expert's own ``inf``,
+        the planner's for a move into a wall, becomes the largest float, so a kept action
+        always ranks above a removed one)."""
+        costs = np.minimum(np.asarray(self.expert.costs(observation), dtype=np.float64), FLOAT_MAX)
+        obs, index, _ = agent_batch(observation)
+        prepared = {
+            key: torch.as_tensor(np.asarray(obs[key], dtype=np.float32))
+            for key in ("team_obs", "obstacles", "obstacle_mask", "adjacency")
+        }
+        prepared["agent_index"] = torch.nn.functional.one_hot(
+            torch.as_tensor(index, dtype=torch.long), self.n_agents
+        ).float()
+        keep = safe_actions(prepared, self.n_agents, **self.safety_mask).numpy()
+        return np.where(keep.reshape(costs.shape), costs, np.inf)
+
+
+def expert_names() -> list[str]:
+    """The experts a table or an evaluation can run: each of :data:`envs.experts.EXPERTS`,
+    and each again through the mask (``<name>-shielded``)."""
+    from envs.experts import EXPERTS
+
+    return [*EXPERTS, *(name + SHIELDED_SUFFIX for name in EXPERTS)]
+
+
+def make_evaluated_expert(name: str, config: Any) -> Any:
+    """The expert ``name`` of :func:`expert_names` for the env of ``config``: a plain one
+    (:func:`envs.experts.make_expert`) or, for ``<name>-shielded``, that expert through the
+    mask with its default settings and the env's agent radius and step.
+
+    :raises ValueError: on an unknown name, or a shielded expert on the ``mpe`` dynamics.
+    """
+    from envs.experts import make_expert
+
+    if not name.endswith(SHIELDED_SUFFIX):
+        return make_expert(name, config)
+    if config.dynamics != "kinematic":
+        raise ValueError(f"{name} needs dynamics=kinematic, not {config.dynamics!r}")
+    expert = make_expert(name.removesuffix(SHIELDED_SUFFIX), config)
+    settings = {"agent_radius": config.agent_radius, "step_size": config.step_size}
+    return ShieldedExpert(expert, config.n_agents, settings)

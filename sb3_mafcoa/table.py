@@ -26,15 +26,17 @@ def run_table(
 
     :param models: ``{name: [checkpoint, ...]}``; each checkpoint's team size is read from it.
         A team size with no checkpoint gets a "no checkpoint" row.
-    :param experts: names of :data:`envs.experts.EXPERTS` to add as rows (no checkpoint needed).
+    :param experts: names of :func:`sb3_mafcoa.safety.expert_names` to add as rows (no checkpoint
+        needed).
     :return: the Markdown table and the JSON path.
     """
-    from envs.experts import EXPERTS, make_expert
     from envs.scenarios import scenario_config
+    from sb3_mafcoa.safety import expert_names, make_evaluated_expert
 
+    known = expert_names()
     for name in experts:
-        if name not in EXPERTS:
-            raise ValueError(f"unknown expert {name!r}; known: {', '.join(EXPERTS)}")
+        if name not in known:
+            raise ValueError(f"unknown expert {name!r}; known: {', '.join(known)}")
         if name in models:
             raise ValueError(f"{name!r} names both a checkpoint and an expert")
     by_size: dict[str, dict[int, str]] = {}
@@ -57,7 +59,7 @@ def run_table(
             for k in obstacles:
                 scenario = f"obstacles-{n}"
                 if name in experts:
-                    policy = make_expert(name, scenario_config(scenario, n_obstacles=k))
+                    policy = make_evaluated_expert(name, scenario_config(scenario, n_obstacles=k))
                     source = name
                 else:
                     source = by_size[name][n]

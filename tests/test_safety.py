@@ -11,12 +11,21 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.utils import obs_as_tensor
 
+from envs.experts import make_expert
+from envs.least_cost import LeastCostExpert
 from envs.scenarios import make_env
 from sb3_mafcoa.cli import main as cli_main
 from sb3_mafcoa.evaluation import stack_observations
 from sb3_mafcoa.model_io import CheckpointError, shield_checkpoint
 from sb3_mafcoa.pretrained import pretrained_path
-from sb3_mafcoa.safety import SafetyMaskMixin, safe_actions, validate_safety_mask
+from sb3_mafcoa.safety import (
+    SafetyMaskMixin,
+    ShieldedExpert,
+    expert_names,
+    make_evaluated_expert,
+    safe_actions,
+    validate_safety_mask,
+)
 
 OBSTACLES_ONLY = dict(teammates="none")
 
@@ -288,3 +297,60 @@ def test_evaluate_says_when_a_checkpoint_acts_through_the_mask(capsys):
     plain = str(pretrained_path("mafcoa", "obstacles-3"))
     assert cli_main(["evaluate", "--model", plain, *args]) == 0
     assert "safety mask" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["classical", "planner"])
+def test_shielded_expert_takes_its_cheapest_action_within_the_mask(name):
+    states = _crowded_states(8, seed=0)  # the mask overrules both experts in some of these
+    config = states[0][0].config
+    space = states[0][0].observation_space(states[0][0].possible_agents[0])
+    plain = make_expert(name, config)
+    shielded = make_evaluated_expert(f"{name}-shielded", config)
+    assert shielded.safety_mask["agent_radius"] == config.agent_radius
+    overruled = 0
+    for _, batch in states:
+        costs = plain.costs(batch)
+        keep = safe_actions(_prepared(batch, space), config.n_agents, **shielded.safety_mask)
+        keep = keep.numpy()
+        actions, _ = shielded.predict(batch)
+        rows = np.arange(len(actions))
+        assert keep[rows, actions].all()
+        best_kept = np.where(keep, costs, np.inf).min(axis=1)
+        np.testing.assert_array_equal(costs[rows, actions], best_kept)
+        overruled += int((~keep[rows, plain.predict(batch)[0]]).sum())
+        one = {key: value[0] for key, value in batch.items()}
+        assert shielded.predict(one)[0] == actions[0]
+    assert overruled > 0  # the crowded states do make the mask overrule the expert
+
+
+class _NoWayOut(LeastCostExpert):
+    """Every action infinitely costly (as the planner's moves into a wall are)."""
+
+    def costs(self, observation):
+        return np.full((len(observation["team_obs"]), 5), np.inf)
+
+
+def test_shielded_expert_keeps_within_the_mask_when_the_experts_costs_are_infinite():
+    states = _crowded_states(8, seed=0)
+    config = states[0][0].config
+    space = states[0][0].observation_space(states[0][0].possible_agents[0])
+    shielded = ShieldedExpert(_NoWayOut(), config.n_agents, {})
+    first_removed = 0
+    for _, batch in states:
+        keep = safe_actions(_prepared(batch, space), config.n_agents).numpy()
+        actions, _ = shielded.predict(batch)
+        assert keep[np.arange(len(actions)), actions].all()
+        first_removed += int((~keep[:, 0]).sum())
+    assert first_removed > 0  # a plain argmin over all-inf costs would take action 0
+
+
+def test_shielded_experts_are_named_checked_and_run_from_the_cli(capsys):
+    assert expert_names() == ["classical", "planner", "classical-shielded", "planner-shielded"]
+    mpe = make_env("obstacles-3", dynamics="mpe").config
+    with pytest.raises(ValueError, match="classical-shielded needs dynamics=kinematic"):
+        make_evaluated_expert("classical-shielded", mpe)
+    with pytest.raises(ValueError, match="did you mean 'planner'"):
+        make_evaluated_expert("planer-shielded", make_env("obstacles-3").config)
+    args = ["--scenario", "obstacles-3", "--episodes", "2", "--obstacles", "12"]
+    assert cli_main(["evaluate", "--expert", "classical-shielded", *args]) == 0
+    assert "| obstacles-3 | 3 | 12 | 2 |" in capsys.readouterr().out

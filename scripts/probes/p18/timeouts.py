@@ -1,0 +1,67 @@
+"""P18e: what the clean timeouts of a shielded checkpoint look like: for each episode that ends
+with no collision and not formed, whether the centre arrived, each agent's distance to its
+assigned vertex at the end, and how often the mask overruled the policy's argmax (in the last
+30 steps and in all).
+
+    python scripts/probes/p18/timeouts.py --model sb3_mafcoa/checkpoints/mafcoa-shielded_obstacles-6.zip \
+        --scenario obstacles-6 --obstacles 12 --seed 20000 --episodes 300
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import torch
+from masked_eval import probe_parser
+
+from envs.formation.geometry import assign_vertices
+from envs.scenarios import make_env
+from sb3_mafcoa.evaluation import stack_observations
+from sb3_mafcoa.model_io import load_model
+from sb3_mafcoa.safety import mask_logits
+
+
+def main() -> None:
+    args = probe_parser(seed=20000, episodes=300).parse_args()
+    policy = load_model(args.model).policy
+    if policy.safety_mask is None:
+        raise SystemExit(f"{args.model} has no safety mask")
+    env = make_env(args.scenario, n_obstacles=args.obstacles)
+    cfg = env.config
+    timeouts = 0
+    for k in range(args.episodes):
+        obs, _ = env.reset(seed=args.seed + k)
+        agents = env.agents[:]
+        overruled: list[int] = []
+        infos: dict = {}
+        while env.agents:
+            tensors, _ = policy.obs_to_tensor(stack_observations(obs, agents))
+            with torch.no_grad():
+                logits = policy.action_net(policy.actor_latent(tensors))
+                chosen = mask_logits(logits, policy.safe_actions(tensors)).argmax(-1)
+            overruled.append(int((logits.argmax(-1) != chosen).sum()))
+            obs, _, _, _, infos = env.step({a: int(chosen[i]) for i, a in enumerate(agents)})
+        info = [infos[a] for a in agents]
+        if info[0]["success"] or any(
+            i["collisions_obstacle"] + i["collisions_agent"] for i in info
+        ):
+            continue
+        timeouts += 1
+        vertices, _ = assign_vertices(env.pos, env.centre, cfg.formation_radius, cfg.rotation)
+        row = {
+            "seed": args.seed + k,
+            "arrived": bool(env.arrived),
+            "vertex_distances": np.round(np.linalg.norm(env.pos - vertices, axis=1), 3).tolist(),
+            "agents_off_vertex": int(
+                (np.linalg.norm(env.pos - vertices, axis=1) >= cfg.success_tol).sum()
+            ),
+            "overruled_last_30_steps": sum(overruled[-30:]),
+            "overruled_all_steps": sum(overruled),
+        }
+        print(json.dumps(row), flush=True)
+    print(json.dumps({"episodes": args.episodes, "clean_timeouts": timeouts}))
+
+
+if __name__ == "__main__":
+    main()
