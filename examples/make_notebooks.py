@@ -104,6 +104,8 @@ CHECKPOINT = [
 
 def main() -> None:
     for name, cells in (("quickstart.ipynb", QUICKSTART), ("load_checkpoint.ipynb", CHECKPOINT)):
+        for i, cell in enumerate(cells):  # fixed ids: regenerating leaves unchanged cells unchanged
+            cell["id"] = f"{Path(name).stem}-{i}"
         nb = new_notebook(
             cells=cells,
             metadata={
