@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import time
 import tracemalloc
+from typing import Any
 
 import numpy as np
 import torch
@@ -239,11 +240,10 @@ def section_learn(iterations: int) -> None:
 
 
 def _inference_rate(n: int, ego: int | None, seconds: float) -> float:
-    from sb3_mafcoa import MAFCOAPolicy, make_vec_env
+    from sb3_mafcoa import make_vec_env
 
     env = make_vec_env(f"obstacles-{n}", n_envs=2, seed=0, n_obstacles=6, ego_nodes=ego)
-    policy = MAFCOAPolicy(env.observation_space, env.action_space, lambda _: 3e-4)
-    policy.set_training_mode(False)
+    policy = _eval_policy(env.observation_space, env.action_space)
     state = {"obs": env.reset()}
 
     def chunk() -> int:
@@ -317,10 +317,18 @@ def section_procs(seconds: float) -> None:
         print(f"| {procs} | {rates[procs]:,.0f} | {rates[procs] / rates[1]:.2f} |", flush=True)
 
 
+def _eval_policy(observation_space: Any, action_space: Any, **kwargs: Any) -> Any:
+    """A freshly initialised MAFCOAPolicy in evaluation mode (its weights do not matter here)."""
+    from sb3_mafcoa import MAFCOAPolicy
+
+    policy = MAFCOAPolicy(observation_space, action_space, lambda _: 3e-4, **kwargs)
+    policy.set_training_mode(False)
+    return policy
+
+
 def section_latency(repeats: int = 300) -> None:
     from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
-    from sb3_mafcoa import MAFCOAPolicy
     from sb3_mafcoa.evaluation import stack_observations
 
     print("\n## latency: deterministic decisions (no grad), microseconds (median)")
@@ -335,10 +343,7 @@ def section_latency(repeats: int = 300) -> None:
     for n in (3, 6):
         env = make_env(f"obstacles-{n}", n_obstacles=6)
         obs, _ = env.reset(seed=0)
-        policy = MAFCOAPolicy(
-            env.observation_space("agent_0"), env.action_space("agent_0"), lambda _: 3e-4
-        )
-        policy.set_training_mode(False)
+        policy = _eval_policy(env.observation_space("agent_0"), env.action_space("agent_0"))
         for rows, batch in ((1, obs["agent_0"]), (n, stack_observations(obs, env.possible_agents))):
             tensors = policy.obs_to_tensor(batch)[0]
             with torch.no_grad():
@@ -360,7 +365,6 @@ def section_latency(repeats: int = 300) -> None:
 
 
 def section_shield(repeats: int = 200) -> None:
-    from sb3_mafcoa import MAFCOAPolicy
     from sb3_mafcoa.evaluation import stack_observations
 
     print("\n## shield: a team's deterministic decision, microseconds (median), 12 obstacles")
@@ -378,9 +382,7 @@ def section_shield(repeats: int = 200) -> None:
         policies = []
         for mask in (None, {"lookahead": 1}, {}):
             torch.manual_seed(0)
-            policy = MAFCOAPolicy(*spaces, lambda _: 3e-4, safety_mask=mask)
-            policy.set_training_mode(False)
-            policies.append(policy)
+            policies.append(_eval_policy(*spaces, safety_mask=mask))
         with torch.no_grad():
             plain, shallow, deep = _interleaved_median_ms(
                 [lambda p=p, b=batch: p.predict(b, deterministic=True) for p in policies], repeats

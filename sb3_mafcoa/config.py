@@ -162,26 +162,13 @@ class TrainConfig:
 
 
 def _checked_safety_mask(settings: Any, env_config: Any) -> dict[str, Any]:
-    """``policy_kwargs.safety_mask`` with the env's agent radius and step filled in; refuses
-    the ``mpe`` dynamics and settings that contradict the env (sb3_mafcoa.safety)."""
-    from sb3_mafcoa.safety import validate_safety_mask
+    """``policy_kwargs.safety_mask`` for the env (:func:`sb3_mafcoa.safety.safety_mask_for_env`)."""
+    from sb3_mafcoa.safety import safety_mask_for_env
 
-    if env_config.dynamics != "kinematic":
-        raise ConfigError(
-            f"policy_kwargs.safety_mask needs dynamics=kinematic, not {env_config.dynamics!r}"
-        )
-    if not isinstance(settings, dict):
-        raise ConfigError(f"policy_kwargs.safety_mask={settings!r}: need a mapping or null")
-    env_values = {"agent_radius": env_config.agent_radius, "step_size": env_config.step_size}
-    for key, value in env_values.items():
-        if key in settings and settings[key] != value:
-            raise ConfigError(
-                f"policy_kwargs.safety_mask.{key}={settings[key]!r} but the env's is {value!r}"
-            )
     try:
-        return validate_safety_mask({**settings, **env_values})
+        return safety_mask_for_env(settings, env_config, "policy_kwargs.safety_mask")
     except ValueError as exc:
-        raise ConfigError(f"policy_kwargs.{exc}") from exc
+        raise ConfigError(str(exc)) from exc
 
 
 def _hint(key: str, names: list[str]) -> str:

@@ -96,6 +96,31 @@ def validate_safety_mask(settings: dict[str, Any] | None) -> dict[str, Any] | No
     return out
 
 
+def safety_mask_for_env(
+    settings: Any, env_config: Any, name: str = "safety_mask"
+) -> dict[str, Any]:
+    """The mask's settings for the env of ``env_config``: the env's agent radius and step filled
+    in, the ``mpe`` dynamics and settings that contradict the env refused.
+
+    :param settings: a dict of mask settings (``{}`` for the defaults).
+    :param env_config: the env's :class:`~envs.formation.config.FormationConfig`.
+    :param name: what the error messages call the settings (``policy_kwargs.safety_mask``).
+    :raises ValueError: naming ``name`` and the setting at fault.
+    """
+    if env_config.dynamics != "kinematic":
+        raise ValueError(f"{name} needs dynamics=kinematic, not {env_config.dynamics!r}")
+    if not isinstance(settings, dict):
+        raise ValueError(f"{name}={settings!r}: need a mapping or null")
+    env_values = {"agent_radius": env_config.agent_radius, "step_size": env_config.step_size}
+    for key, value in env_values.items():
+        if key in settings and settings[key] != value:
+            raise ValueError(f"{name}.{key}={settings[key]!r} but the env's is {value!r}")
+    try:
+        return validate_safety_mask({**settings, **env_values})
+    except ValueError as exc:
+        raise ValueError(name + str(exc).removeprefix("safety_mask")) from exc
+
+
 def _advance(pos: Tensor, vel: Tensor, radius: Tensor) -> tuple[Tensor, Tensor]:
     """One obstacle step with the env's wall bounce (``FormationEnv._move_obstacles``)."""
     p = pos + vel
@@ -336,8 +361,6 @@ def make_evaluated_expert(name: str, config: Any) -> Any:
 
     if not name.endswith(SHIELDED_SUFFIX):
         return make_expert(name, config)
-    if config.dynamics != "kinematic":
-        raise ValueError(f"{name} needs dynamics=kinematic, not {config.dynamics!r}")
+    settings = safety_mask_for_env({}, config, name)
     expert = make_expert(name.removesuffix(SHIELDED_SUFFIX), config)
-    settings = {"agent_radius": config.agent_radius, "step_size": config.step_size}
     return ShieldedExpert(expert, config.n_agents, settings)

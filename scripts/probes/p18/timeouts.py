@@ -18,7 +18,6 @@ import torch
 from masked_eval import probe_parser
 
 from envs.experts import make_expert
-from envs.formation.geometry import assign_vertices
 from envs.scenarios import make_env
 from sb3_mafcoa.evaluation import stack_observations
 from sb3_mafcoa.model_io import load_model
@@ -47,7 +46,7 @@ def main() -> None:
                 masked = mask_logits(logits, policy.safe_actions(tensors))
                 chosen = masked.argmax(-1)
             overruled.append(int((logits.argmax(-1) != chosen).sum()))
-            last_batch, last_probs = batch, torch.softmax(masked, -1).numpy()
+            last_batch, last_masked = batch, masked
             obs, _, _, _, infos = env.step({a: int(chosen[i]) for i, a in enumerate(agents)})
         info = [infos[a] for a in agents]
         if info[0]["success"] or any(
@@ -55,12 +54,12 @@ def main() -> None:
         ):
             continue
         timeouts += 1
-        vertices, _ = assign_vertices(env.pos, env.centre, cfg.formation_radius, cfg.rotation)
-        off = np.flatnonzero(np.linalg.norm(env.pos - vertices, axis=1) >= cfg.success_tol)
+        off = np.flatnonzero(env.distances >= cfg.success_tol)  # the env's own vertex distances
+        probs = torch.softmax(last_masked, -1).numpy()
         costs = planner.action_costs(last_batch)  # the observations the last actions were chosen on
         last_step = {
             int(i): {
-                "policy_probs": np.round(last_probs[i], 3).tolist(),
+                "policy_probs": np.round(probs[i], 3).tolist(),
                 "planner_costs": np.round(costs[i], 3).tolist(),
             }
             for i in off
@@ -68,10 +67,8 @@ def main() -> None:
         row = {
             "seed": args.seed + k,
             "arrived": bool(env.arrived),
-            "vertex_distances": np.round(np.linalg.norm(env.pos - vertices, axis=1), 3).tolist(),
-            "agents_off_vertex": int(
-                (np.linalg.norm(env.pos - vertices, axis=1) >= cfg.success_tol).sum()
-            ),
+            "vertex_distances": np.round(env.distances, 3).tolist(),
+            "agents_off_vertex": len(off),
             "overruled_last_30_steps": sum(overruled[-30:]),
             "overruled_all_steps": sum(overruled),
             "off_vertex_at_last_step": last_step,
