@@ -29,6 +29,7 @@ from sb3_mafcoa.callbacks import (
 from sb3_mafcoa.config import ConfigError, TrainConfig
 from sb3_mafcoa.evaluation import evaluate, write_summaries
 from sb3_mafcoa.imitation import IMITATION_DEFAULTS
+from sb3_mafcoa.interrupts import sigterm_as_interrupt
 from sb3_mafcoa.model_io import (
     IMITATION_DATASET,
     IMITATION_LAST,
@@ -180,6 +181,7 @@ def build_model(config: TrainConfig, env: VecEnv) -> PPO:
     )
 
 
+@sigterm_as_interrupt
 def train(
     config: TrainConfig,
     log_root: str | Path = "logs",
@@ -193,8 +195,8 @@ def train(
     The folder holds ``config.yml``, ``progress.csv`` (after a resume, earlier segments are
     ``progress.until-<steps>.csv``; :func:`sb3_mafcoa.plotting.read_progress` joins them), TensorBoard events, ``checkpoints/``
     (periodic, ``last.zip``), ``best_model.zip`` (periodic evaluation), ``evaluations.json`` and,
-    at the end, ``<scenario>.zip`` and ``final_eval.{json,md}``. Ctrl-C saves
-    ``checkpoints/last.zip`` and re-raises ``KeyboardInterrupt``; ``resume=True`` continues from
+    at the end, ``<scenario>.zip`` and ``final_eval.{json,md}``. Ctrl-C (or SIGTERM, e.g. ``kill PID``)
+    saves ``checkpoints/last.zip`` and raises ``KeyboardInterrupt``; ``resume=True`` continues from
     it up to ``n_timesteps``. A run stopped during its DAgger warm start goes on from its last
     finished round (:func:`warm_start`), then trains PPO as configured; one whose warm start
     finished before PPO began may raise ``imitation.iterations`` to add rounds (a run with

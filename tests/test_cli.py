@@ -1,6 +1,8 @@
 """The command line end to end with a tiny budget, config validation, resume, bad input."""
 
 import json
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -178,6 +180,35 @@ def test_resume_after_interrupt(tmp_path):
     steps = [s for s, _ in read_progress(run)["time/total_timesteps"]]
     assert steps[0] < saved.num_timesteps < steps[-1]  # both segments kept
     assert len(list(run.glob("progress.until-*.csv"))) == 1
+
+
+def test_sigterm_saves_like_ctrl_c(tmp_path):
+    """``kill PID`` during training keeps ``checkpoints/last.zip`` (a background run ignores
+    SIGINT), and the handler before ``train`` is back afterwards."""
+    config = load_config("mafcoa", "formation-3", overrides=TINY + ["n_timesteps=1800"])
+    from sb3_mafcoa import callbacks
+
+    original = callbacks.IndicatorCallback._on_rollout_end
+    calls = {"n": 0}
+
+    def terminate_second_rollout(self):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return original(self)
+
+    before = signal.getsignal(signal.SIGTERM)
+    callbacks.IndicatorCallback._on_rollout_end = terminate_second_rollout
+    try:
+        with pytest.raises(KeyboardInterrupt, match="SIGTERM"):
+            train(config, log_root=tmp_path, progress_bar=False, verbose=False)
+    finally:
+        callbacks.IndicatorCallback._on_rollout_end = original
+    assert signal.getsignal(signal.SIGTERM) is before
+    from stable_baselines3 import PPO
+
+    saved = PPO.load(tmp_path / "mafcoa" / "formation-3_1" / "checkpoints" / "last.zip")
+    assert 0 < saved.num_timesteps < 1800
 
 
 def test_resume_keeps_the_runs_settings_and_refuses_changed_ones(tmp_path, capsys):
