@@ -11,10 +11,4 @@ ZIP=$ROOT/$ALGO/obstacles-${N}_1/checkpoints/imitation_round_$R.zip
 NAME=${TAG}_${N}_r$R; [ $ALGO = mafcoa ] || NAME=${TAG}_${ALGO}_${N}_r$R
 TABLE=table1_planner_orders_${ALGO}_r${R}_$N; SELECT=selection_seventeenth_$NAME
 [ $TAG = P15 ] || { TABLE=table1_planner_${NAME}; SELECT=selection_$NAME; }
-PY=.venv/bin/python
-[ -f docs/results/fresh300_12obst_${N}_$NAME.json ] || $PY -m sb3_mafcoa evaluate --model $ZIP --scenario obstacles-$N \
-  --obstacles 12 --seed 7100 --episodes 300 --out docs/results/fresh300_12obst_${N}_$NAME
-[ -f docs/results/$TABLE.json ] || $PY -m sb3_mafcoa table --model $NAME=$ZIP --agents $N \
-  --no-classical --out docs/results/$TABLE
-[ -f docs/results/$SELECT.json ] || $PY -m sb3_mafcoa select $NAME=$ZIP --scenario obstacles-$N \
-  --out docs/results/$SELECT
+bash scripts/probes/seed_sets.sh $ZIP $N $NAME fresh300_12obst_${N}_$NAME $TABLE $SELECT

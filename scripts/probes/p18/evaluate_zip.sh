@@ -14,9 +14,4 @@ PROBE=logs/probes/p18f_probe_$NAME.log
   --episodes 300 > $PROBE 2>&1
 cat $PROBE
 [ $STAGE = full ] || exit 0
-[ -f docs/results/fresh300_12obst_${N}_$NAME.json ] || $PY -m sb3_mafcoa evaluate --model $ZIP --scenario obstacles-$N \
-  --obstacles 12 --seed 7100 --episodes 300 --out docs/results/fresh300_12obst_${N}_$NAME
-[ -f docs/results/table1_planner_$NAME.json ] || $PY -m sb3_mafcoa table --model $NAME=$ZIP --agents $N \
-  --no-classical --out docs/results/table1_planner_$NAME
-[ -f docs/results/selection_$NAME.json ] || $PY -m sb3_mafcoa select $NAME=$ZIP --scenario obstacles-$N \
-  --out docs/results/selection_$NAME
+bash scripts/probes/seed_sets.sh $ZIP $N $NAME fresh300_12obst_${N}_$NAME table1_planner_$NAME selection_$NAME
