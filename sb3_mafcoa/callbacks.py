@@ -75,7 +75,8 @@ class IndicatorCallback(BaseCallback):
     ``rollout/success_rate``, ``rollout/min_distance``, ``rollout/steps_to_form``,
     ``rollout/collisions`` (per agent per episode) and ``train/policy_entropy`` (the paper's
     "distance entropy" is the policy's entropy, ``-train/entropy_loss``; design doc §2).
-    SB3 logs ``train/value_loss`` itself."""
+    SB3 logs ``train/value_loss`` itself. With ``policy_kwargs.mask_loss_coef`` > 0 it also logs
+    ``train/mask_loss``, the mean mask term of the last update (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`)."""
 
     KEYS = ("success", "min_distance", "steps_to_form")
 
@@ -101,6 +102,10 @@ class IndicatorCallback(BaseCallback):
         entropy_loss = self.logger.name_to_value.get("train/entropy_loss")
         if entropy_loss is not None:
             self.logger.record("train/policy_entropy", -float(entropy_loss))
+        pop_mask_loss = getattr(self.model.policy, "pop_mask_loss", None)
+        mask_loss = pop_mask_loss() if pop_mask_loss is not None else None
+        if mask_loss is not None:
+            self.logger.record("train/mask_loss", mask_loss)
 
 
 class PeriodicEvalCallback(BaseCallback):

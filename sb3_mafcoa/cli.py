@@ -36,7 +36,7 @@ def _policy_for(
         return make_evaluated_expert(expert, env.config), expert
     model = load_model(model_path, env.observation_space(env.possible_agents[0]))
     mask = getattr(model.policy, "safety_mask", None)
-    if mask is not None:  # not the paper's model alone: say so wherever its results are printed
+    if getattr(model.policy, "mask_acts", False):  # not the paper's model alone: say so
         print(f"note: {model_path} acts through the safety mask {mask}", file=sys.stderr)
     return model, model_path
 

@@ -107,6 +107,8 @@ class TrainConfig:
             self.policy_kwargs["safety_mask"] = _checked_safety_mask(
                 self.policy_kwargs["safety_mask"], env_config
             )
+        if "mask_loss_coef" in self.policy_kwargs:
+            _check_mask_loss_coef(self.policy_kwargs)
         if self.imitation is not None and self.n_timesteps == 0:
             pass  # a warm start only: no PPO after it
         elif (
@@ -169,6 +171,16 @@ def _checked_safety_mask(settings: Any, env_config: Any) -> dict[str, Any]:
         return safety_mask_for_env(settings, env_config, "policy_kwargs.safety_mask")
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
+
+
+def _check_mask_loss_coef(policy_kwargs: dict[str, Any]) -> None:
+    """``policy_kwargs.mask_loss_coef`` (:func:`sb3_mafcoa.safety.validate_mask_loss_coef`)."""
+    from sb3_mafcoa.safety import validate_mask_loss_coef
+
+    try:
+        validate_mask_loss_coef(policy_kwargs["mask_loss_coef"], policy_kwargs.get("safety_mask"))
+    except ValueError as exc:
+        raise ConfigError(f"policy_kwargs.{exc}") from exc
 
 
 def _hint(key: str, names: list[str]) -> str:

@@ -136,7 +136,7 @@ def load_model(
 
 def load_shielded(source: str | Path, settings: dict[str, Any] | None) -> PPO:
     """``source``'s model (weights, optimiser, everything) with the policy's ``safety_mask`` set
-    to ``settings`` (``None``: none).
+    to ``settings`` (``None``: none, and no ``mask_loss_coef`` either).
 
     :raises CheckpointError: missing/corrupt ``source``, or a policy without the mask option.
     :raises ValueError: bad mask settings (from :func:`~sb3_mafcoa.safety.validate_safety_mask`).
@@ -153,6 +153,8 @@ def load_shielded(source: str | Path, settings: dict[str, Any] | None) -> PPO:
             "has no safety mask option"
         )
     kwargs = {**data.get("policy_kwargs", {}), "safety_mask": settings}
+    if settings is None:
+        kwargs.pop("mask_loss_coef", None)  # a training term of the mask: it goes with the mask
     return PPO.load(source, device="cpu", custom_objects={"policy_kwargs": kwargs})
 
 

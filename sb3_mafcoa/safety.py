@@ -60,6 +60,7 @@ SAFETY_MASK_DEFAULTS: dict[str, Any] = {
     "margin": 0.0,
     "teammates": "reach",
     "teammate_margin": 0.0,
+    "acts": True,
 }
 SAFETY_MASK_KEYS = set(SAFETY_MASK_DEFAULTS)
 MASKED_LOGIT = -1e9  # finite: log-probabilities and entropies stay finite
@@ -93,7 +94,35 @@ def validate_safety_mask(settings: dict[str, Any] | None) -> dict[str, Any] | No
         raise ValueError(
             f"safety_mask.teammates={out['teammates']!r}: choose one of {list(TEAMMATE_MODES)}"
         )
+    if not isinstance(out["acts"], bool):
+        raise ValueError(f"safety_mask.acts={out['acts']!r}: must be true or false")
     return out
+
+
+def search_settings(settings: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of :func:`safe_actions` among validated mask ``settings``."""
+    return {k: v for k, v in settings.items() if k != "acts"}
+
+
+def validate_mask_loss_coef(coef: Any, safety_mask: dict[str, Any] | None) -> float:
+    """``mask_loss_coef`` as a float: a number >= 0, > 0 only with a mask, and > 0 where the
+    mask does not act (``acts: false``).
+
+    :raises ValueError: naming the value at fault.
+    """
+    if isinstance(coef, bool) or not isinstance(coef, (int, float)) or not coef >= 0:
+        raise ValueError(f"mask_loss_coef={coef!r}: must be a number >= 0")
+    if coef > 0 and safety_mask is None:
+        raise ValueError(
+            f"mask_loss_coef={coef!r} needs a safety_mask (the term is the mass the policy puts "
+            "outside the mask's actions); set policy_kwargs.safety_mask, or mask_loss_coef=0"
+        )
+    if coef == 0 and safety_mask is not None and not safety_mask["acts"]:
+        raise ValueError(
+            "mask_loss_coef=0 with safety_mask.acts=false: the mask would neither act nor teach; "
+            "set mask_loss_coef > 0, or acts=true"
+        )
+    return float(coef)
 
 
 def safety_mask_for_env(
@@ -231,37 +260,79 @@ def mask_logits(logits: Tensor, keep: Tensor) -> Tensor:
     return torch.where(keep, logits, torch.full_like(logits, MASKED_LOGIT))
 
 
+def unsafe_mass_loss(logits: Tensor, keep: Tensor) -> Tensor:
+    """Mean over rows of ``-log`` (the probability the *unmasked* ``logits`` give the actions in
+    ``keep``): 0 where the policy already puts no mass outside the mask, and about the mass it
+    puts there when that is small."""
+    return (
+        torch.logsumexp(logits, dim=-1) - torch.logsumexp(mask_logits(logits, keep), dim=-1)
+    ).mean()
+
+
+class _AddLoss(torch.autograd.Function):
+    """``forward(x, extra)`` is ``x``; ``backward`` passes ``x``'s gradient through and gives
+    ``extra`` (a scalar) the gradient 1, as if ``extra`` had been added to the loss."""
+
+    @staticmethod
+    def forward(ctx: Any, x: Tensor, extra: Tensor) -> Tensor:
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor, Tensor]:
+        return grad, torch.ones((), dtype=grad.dtype, device=grad.device)
+
+
 class SafetyMaskMixin(ActorCriticPolicy):
     """Adds the optional ``safety_mask`` keyword to an SB3 actor-critic policy (put it first in
     the bases). ``None`` (the default) leaves the policy exactly as it was.
 
     :param safety_mask: ``None`` or the mask's settings (:data:`SAFETY_MASK_DEFAULTS`'s keys;
-        ``{}`` for the defaults).
+        ``{}`` for the defaults). With ``acts: false`` the mask removes no action anywhere (the
+        policy acts as without it) and serves only ``mask_loss_coef``'s term.
+    :param mask_loss_coef: weight of a term added to PPO's loss in :meth:`evaluate_actions`,
+        :func:`unsafe_mass_loss` of the *unmasked* logits: it teaches the network the mask's
+        vetoes, so that it stays safe without the mask (without it, PPO under the mask leaves the
+        masked actions' logits free to drift: docs/experiments.md, P18g). Needs ``safety_mask``;
+        0 (the default) adds nothing. It acts only in training; ``predict`` is unchanged.
     """
 
-    def __init__(self, *args: Any, safety_mask: dict[str, Any] | None = None, **kwargs: Any):
+    def __init__(
+        self,
+        *args: Any,
+        safety_mask: dict[str, Any] | None = None,
+        mask_loss_coef: float = 0.0,
+        **kwargs: Any,
+    ):
         self.safety_mask = validate_safety_mask(safety_mask)
+        self.mask_loss_coef = validate_mask_loss_coef(mask_loss_coef, self.safety_mask)
+        #: whether the mask removes actions (``safety_mask`` set, ``acts`` true)
+        self.mask_acts = self.safety_mask is not None and self.safety_mask["acts"]
+        #: sum and count of the term's values since :meth:`pop_mask_loss` (for the logger)
+        self._mask_loss_sum, self._mask_loss_count = 0.0, 0
         super().__init__(*args, **kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data["safety_mask"] = self.safety_mask
+        data["mask_loss_coef"] = self.mask_loss_coef
         return data
 
     def safe_actions(self, obs: PyTorchObs) -> Tensor | None:
-        """The actions the mask keeps ``(B, 5)``, or ``None`` without a mask."""
+        """The actions the mask keeps ``(B, 5)`` (also with ``acts: false``), or ``None``
+        without a mask."""
         if self.safety_mask is None:
             return None
         assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
         prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
         n_agents = self.observation_space["team_obs"].shape[0]
-        return safe_actions(prepared, n_agents, **self.safety_mask)
+        return safe_actions(prepared, n_agents, **search_settings(self.safety_mask))
 
     def masked_distribution(self, latent_pi: Tensor, obs: PyTorchObs) -> Distribution:
-        """The action distribution from the actor's latent, masked when there is a mask."""
-        keep = self.safe_actions(obs)
-        if keep is None:
+        """The action distribution from the actor's latent, masked when the mask acts."""
+        if not self.mask_acts:
             return self._get_action_dist_from_latent(latent_pi)
+        keep = self.safe_actions(obs)
+        assert keep is not None
         logits = mask_logits(self.action_net(latent_pi), keep)
         return self.action_dist.proba_distribution(action_logits=logits)
 
@@ -276,7 +347,7 @@ class SafetyMaskMixin(ActorCriticPolicy):
     def forward(
         self, obs: PyTorchObs, deterministic: bool = False
     ) -> tuple[Tensor, Tensor, Tensor]:
-        if self.safety_mask is None:
+        if not self.mask_acts:
             return super().forward(obs, deterministic)
         latent_pi, latent_vf = self._latents(obs)
         distribution = self.masked_distribution(latent_pi, obs)
@@ -287,11 +358,32 @@ class SafetyMaskMixin(ActorCriticPolicy):
     def evaluate_actions(
         self, obs: PyTorchObs, actions: Tensor
     ) -> tuple[Tensor, Tensor, Tensor | None]:
-        if self.safety_mask is None:
+        """SB3's ``evaluate_actions`` under the mask. With ``mask_loss_coef`` > 0 the returned
+        log-probabilities carry the mask term: PPO's ``loss.backward()`` adds its gradient
+        (:class:`_AddLoss`), so SB3's PPO trains it without a copy of ``PPO.train``."""
+        if not self.mask_acts and self.mask_loss_coef == 0:
             return super().evaluate_actions(obs, actions)
         latent_pi, latent_vf = self._latents(obs)
-        distribution = self.masked_distribution(latent_pi, obs)
-        return self.value_net(latent_vf), distribution.log_prob(actions), distribution.entropy()
+        keep = self.safe_actions(obs)
+        assert keep is not None
+        logits = self.action_net(latent_pi)
+        acting = mask_logits(logits, keep) if self.mask_acts else logits
+        distribution = self.action_dist.proba_distribution(action_logits=acting)
+        log_prob = distribution.log_prob(actions)
+        if self.mask_loss_coef > 0:
+            term = unsafe_mass_loss(logits, keep)
+            self._mask_loss_sum += float(term.detach())
+            self._mask_loss_count += 1
+            log_prob = _AddLoss.apply(log_prob, self.mask_loss_coef * term)
+        return self.value_net(latent_vf), log_prob, distribution.entropy()
+
+    def pop_mask_loss(self) -> float | None:
+        """The mean mask term over the updates since the last call (``None`` if none ran)."""
+        if self._mask_loss_count == 0:
+            return None
+        mean = self._mask_loss_sum / self._mask_loss_count
+        self._mask_loss_sum, self._mask_loss_count = 0.0, 0
+        return mean
 
     def _latents(self, obs: PyTorchObs) -> tuple[Tensor, Tensor]:
         features = self.extract_features(obs)
@@ -324,6 +416,8 @@ class ShieldedExpert(LeastCostExpert):
         self.expert = expert
         self.n_agents = n_agents
         self.safety_mask = validate_safety_mask(safety_mask)
+        if not self.safety_mask["acts"]:
+            raise ValueError("ShieldedExpert: a mask with acts=false would remove no action")
 
     def costs(self, observation: dict[str, Any]) -> np.ndarray:
         """The expert's costs, ``inf`` for the actions the mask removes (an expert's own ``inf``,
@@ -338,7 +432,7 @@ class ShieldedExpert(LeastCostExpert):
         prepared["agent_index"] = torch.nn.functional.one_hot(
             torch.as_tensor(index, dtype=torch.long), self.n_agents
         ).float()
-        keep = safe_actions(prepared, self.n_agents, **self.safety_mask).numpy()
+        keep = safe_actions(prepared, self.n_agents, **search_settings(self.safety_mask)).numpy()
         return np.where(keep.reshape(costs.shape), costs, np.inf)
 
 

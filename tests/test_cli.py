@@ -307,3 +307,19 @@ def test_overrides_read_floats_without_a_dot_as_numbers():
     assert config.imitation["learning_rate"] == 1e-3
     with pytest.raises(ConfigError, match="ppo.learning_rate='fast': must be a number"):
         load_config("mafcoa", "obstacles-3", overrides=["ppo.learning_rate=fast"])
+
+
+def test_training_with_the_mask_term_logs_it(tmp_path):
+    """PPO under the mask with ``policy_kwargs.mask_loss_coef``: the term reaches the logger."""
+    logs = tmp_path / "logs"
+    mask = [
+        "policy_kwargs={safety_mask: {lookahead: 2}, mask_loss_coef: 1.0, features_extractor_kwargs:"
+        " {embed_dim: 16, gat_heads: 2, gat_head_dim: 8, lstm_dim: 16, action_lstm_dim: 8}}",
+        "final_eval_episodes=1",
+    ]
+    argv = ["train", "--algo", "mafcoa", "--scenario", "obstacles-3", "--log-root", str(logs)]
+    assert main([*argv, "--no-progress", *_sets(TINY[:-1] + mask)]) == 0
+    rows = (logs / "mafcoa" / "obstacles-3_1" / "progress.csv").read_text().splitlines()
+    column = rows[0].split(",").index("train/mask_loss")
+    values = [float(r.split(",")[column]) for r in rows[1:] if r.split(",")[column]]
+    assert values and all(v >= 0 for v in values)

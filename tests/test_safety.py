@@ -16,7 +16,7 @@ from envs.least_cost import LeastCostExpert
 from envs.scenarios import make_env
 from sb3_mafcoa.cli import main as cli_main
 from sb3_mafcoa.evaluation import stack_observations
-from sb3_mafcoa.model_io import CheckpointError, shield_checkpoint
+from sb3_mafcoa.model_io import CheckpointError, load_shielded, shield_checkpoint
 from sb3_mafcoa.pretrained import pretrained_path
 from sb3_mafcoa.safety import (
     SafetyMaskMixin,
@@ -24,6 +24,9 @@ from sb3_mafcoa.safety import (
     expert_names,
     make_evaluated_expert,
     safe_actions,
+    search_settings,
+    unsafe_mass_loss,
+    validate_mask_loss_coef,
     validate_safety_mask,
 )
 
@@ -310,7 +313,8 @@ def test_shielded_expert_takes_its_cheapest_action_within_the_mask(name):
     overruled = 0
     for _, batch in states:
         costs = plain.costs(batch)
-        keep = safe_actions(_prepared(batch, space), config.n_agents, **shielded.safety_mask)
+        settings = search_settings(shielded.safety_mask)
+        keep = safe_actions(_prepared(batch, space), config.n_agents, **settings)
         keep = keep.numpy()
         actions, _ = shielded.predict(batch)
         rows = np.arange(len(actions))
@@ -354,3 +358,116 @@ def test_shielded_experts_are_named_checked_and_run_from_the_cli(capsys):
     args = ["--scenario", "obstacles-3", "--episodes", "2", "--obstacles", "12"]
     assert cli_main(["evaluate", "--expert", "classical-shielded", *args]) == 0
     assert "| obstacles-3 | 3 | 12 | 2 |" in capsys.readouterr().out
+
+
+def _crowded_batch(seed: int = 5, n_states: int = 30) -> dict[str, np.ndarray]:
+    batches = [batch for _, batch in _crowded_states(n_states, seed=seed)]
+    return {k: np.concatenate([b[k] for b in batches]) for k in batches[0]}
+
+
+def test_unsafe_mass_loss_is_minus_log_of_the_mass_the_mask_keeps():
+    logits = torch.tensor([[0.0, 1.0, 2.0, 3.0, 4.0], [0.5, 0.0, 0.0, 0.0, 0.0]])
+    keep = torch.tensor([[True, True, True, True, False], [True] * 5])
+    kept = torch.softmax(logits[0], -1)[:4].sum()
+    expected = -torch.log(kept) / 2  # the second row loses nothing: all of its actions are kept
+    torch.testing.assert_close(unsafe_mass_loss(logits, keep), expected)
+
+
+def _policy_like(policy, **changes):
+    """A copy of ``policy`` (same weights) built with other constructor arguments."""
+    copy_ = type(policy)(**{**policy._get_constructor_parameters(), **changes})
+    copy_.load_state_dict(policy.state_dict())
+    return copy_
+
+
+@pytest.mark.parametrize("acts", [True, False])
+def test_mask_loss_coef_adds_the_term_to_ppos_gradient(shielded, acts):
+    """PPO differentiates ``evaluate_actions``' log-probabilities; with the coefficient their
+    backward adds ``coef * unsafe_mass_loss(unmasked logits)``'s gradient, and nothing else,
+    whether the mask acts (PPO under the mask) or only teaches (``acts: false``)."""
+    plain, masked = shielded
+    coef = 2.5
+    mask = {**masked.policy.safety_mask, "acts": acts}
+    trained = _policy_like(masked.policy, safety_mask=mask, mask_loss_coef=coef)
+    reference = masked.policy if acts else plain.policy  # the same policy without the term
+    obs = obs_as_tensor(_crowded_batch(), "cpu")
+    actions = torch.zeros(obs["team_obs"].shape[0], dtype=torch.long)
+    weights = torch.linspace(-1, 1, len(actions))  # stands in for PPO's advantages
+
+    def grads(policy, extra=None):
+        policy.zero_grad()
+        _, log_prob, _ = policy.evaluate_actions(obs, actions)
+        loss = (weights * log_prob).sum()
+        if extra is not None:
+            loss = loss + extra(policy)
+        loss.backward()
+        return log_prob.detach(), [
+            p.grad.clone() for p in policy.parameters() if p.grad is not None
+        ]
+
+    def term(policy):
+        keep = masked.policy.safe_actions(obs)
+        assert (~keep).any()  # the term is not zero on these states
+        return coef * unsafe_mass_loss(policy.action_net(policy._latents(obs)[0]), keep)
+
+    log_prob, with_term = grads(trained)
+    reference_log_prob, by_hand = grads(reference, term)
+    torch.testing.assert_close(log_prob, reference_log_prob)
+    assert len(with_term) == len(by_hand)
+    for a, b in zip(with_term, by_hand):
+        torch.testing.assert_close(a, b)
+    _, without = grads(reference)
+    assert any(not torch.allclose(a, b) for a, b in zip(with_term, without))
+    assert trained.pop_mask_loss() > 0 and trained.pop_mask_loss() is None
+
+
+def test_a_mask_that_does_not_act_leaves_the_policy_unmasked(shielded):
+    plain, masked = shielded
+    teacher = _policy_like(
+        masked.policy, safety_mask={**masked.policy.safety_mask, "acts": False}, mask_loss_coef=1.0
+    )
+    assert masked.policy.mask_acts and not teacher.mask_acts and not plain.policy.mask_acts
+    batch = _crowded_batch()
+    obs = obs_as_tensor(batch, "cpu")
+    expected, _ = plain.policy.predict(batch, deterministic=True)
+    np.testing.assert_array_equal(teacher.predict(batch, deterministic=True)[0], expected)
+    torch.manual_seed(0)
+    sampled = plain.policy(obs)
+    torch.manual_seed(0)
+    for a, b in zip(teacher(obs), sampled):
+        torch.testing.assert_close(a, b)
+    with pytest.raises(ValueError, match="acts=false would remove no action"):
+        ShieldedExpert(make_expert("classical", make_env("obstacles-3").config), 3, {"acts": False})
+    with pytest.raises(ValueError, match="acts"):
+        validate_safety_mask({"acts": "no"})
+
+
+def test_mask_loss_coef_is_validated_and_goes_with_the_mask(tmp_path):
+    from sb3_mafcoa.config import ConfigError, load_config
+
+    for coef, mask, match in [
+        (-1, {}, ">= 0"),
+        ("1", {}, ">= 0"),
+        (1.0, None, "needs a safety_mask"),
+        (0, {"acts": False}, "neither act nor teach"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            validate_mask_loss_coef(coef, validate_safety_mask(mask))
+    assert validate_mask_loss_coef(0, None) == 0.0
+    with pytest.raises(ConfigError, match="policy_kwargs.mask_loss_coef=1 needs a safety_mask"):
+        load_config("mafcoa", "obstacles-3", overrides=["policy_kwargs.mask_loss_coef=1"])
+    config = load_config(
+        "mafcoa",
+        "obstacles-3",
+        overrides=["policy_kwargs.safety_mask={}", "policy_kwargs.mask_loss_coef=0.5"],
+    )
+    assert config.policy_kwargs["mask_loss_coef"] == 0.5
+    # a checkpoint trained with the term keeps it with its mask, and drops it with the mask
+    source = tmp_path / "with_term.zip"
+    model = load_shielded(pretrained_path("mafcoa", "obstacles-3"), {})
+    model.policy_kwargs = {**model.policy_kwargs, "mask_loss_coef": 0.5}
+    model.save(source)
+    assert PPO.load(source, device="cpu").policy.mask_loss_coef == 0.5
+    assert load_shielded(source, {}).policy.mask_loss_coef == 0.5
+    unmasked = load_shielded(source, None).policy
+    assert unmasked.safety_mask is None and unmasked.mask_loss_coef == 0.0
