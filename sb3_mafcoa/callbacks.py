@@ -108,6 +108,45 @@ class IndicatorCallback(BaseCallback):
             self.logger.record("train/mask_loss", mask_loss)
 
 
+class CriticWarmupCallback(BaseCallback):
+    """Until ``steps`` agent-steps, only the critic's heads train: every other parameter of the
+    policy has ``requires_grad`` off, so PPO's update leaves the actor (and the shared extractor)
+    as it is while the value head fits the returns. The flags come back at ``steps``, or when
+    training ends first.
+
+    :param steps: agent-steps (``model.num_timesteps``) of the warm-up.
+    """
+
+    #: SB3's critic heads: ``mlp_extractor.value_net`` (the critic MLP) and ``value_net``
+    CRITIC_PREFIXES = ("mlp_extractor.value_net.", "value_net.")
+
+    def __init__(self, steps: int) -> None:
+        super().__init__()
+        self.steps = steps
+        self._frozen: list[torch.nn.Parameter] = []
+
+    def _on_training_start(self) -> None:
+        if self.model.num_timesteps >= self.steps:
+            return
+        for name, param in self.model.policy.named_parameters():
+            if param.requires_grad and not name.startswith(self.CRITIC_PREFIXES):
+                param.requires_grad_(False)
+                self._frozen.append(param)
+
+    def _release(self) -> None:
+        for param in self._frozen:
+            param.requires_grad_(True)
+        self._frozen = []
+
+    def _on_step(self) -> bool:
+        if self._frozen and self.model.num_timesteps >= self.steps:
+            self._release()
+        return True
+
+    def _on_training_end(self) -> None:
+        self._release()
+
+
 class PeriodicEvalCallback(BaseCallback):
     """Every ``eval_freq`` agent-steps, evaluate ``episodes`` seeded team episodes and keep the
     best model by success rate (ties: team reward) as ``best_model.zip``. SB3's EvalCallback

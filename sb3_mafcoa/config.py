@@ -76,6 +76,9 @@ class TrainConfig:
         another team size also works when the policy sizes match.
     :param imitation: DAgger warm start from an expert before PPO (keys of
         :data:`sb3_mafcoa.imitation.IMITATION_DEFAULTS`; ``{}`` for the defaults, None: off).
+    :param critic_warmup_steps: PPO's first agent-steps train the critic's heads only (the rest
+        of the policy frozen; :class:`~sb3_mafcoa.callbacks.CriticWarmupCallback`), so a warm
+        start's actor is not moved by advantages from an unfitted critic; 0: off.
     """
 
     algo: str = "mafcoa"
@@ -97,6 +100,7 @@ class TrainConfig:
     torch_threads: int = 1
     init_from: str | None = None
     imitation: dict[str, Any] | None = None
+    critic_warmup_steps: int = 0
 
     def __post_init__(self) -> None:
         algo_spec(self.algo)
@@ -130,7 +134,7 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name}={value!r}: must be an integer >= 1")
-        for name in ("eval_freq", "checkpoint_freq", "seed"):
+        for name in ("eval_freq", "checkpoint_freq", "seed", "critic_warmup_steps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ConfigError(f"{name}={value!r}: must be an integer >= 0")

@@ -22,6 +22,7 @@ from sb3_mafcoa.algos import algo_spec
 from sb3_mafcoa.buffers import TeamRolloutBuffer
 from sb3_mafcoa.callbacks import (
     CheckpointSaver,
+    CriticWarmupCallback,
     IndicatorCallback,
     PeriodicEvalCallback,
     TeamBootstrapCallback,
@@ -256,6 +257,8 @@ def train(
         model
     )  # learn() does this too; needed when it runs no step (warm start only)
     callbacks: list = [TeamBootstrapCallback(), IndicatorCallback(), saver]
+    if config.critic_warmup_steps:
+        callbacks.append(CriticWarmupCallback(config.critic_warmup_steps))
     if config.eval_freq:
         callbacks.append(
             PeriodicEvalCallback(

@@ -243,6 +243,7 @@ def test_resume_keeps_the_runs_settings_and_refuses_changed_ones(tmp_path, capsy
         ("n_timestep=5", "did you mean 'n_timesteps'"),
         ("ppo.learning_rat=1e-3", "ppo.learning_rat"),
         ("n_envs=0", "n_envs"),
+        ("critic_warmup_steps=-1", "critic_warmup_steps"),
         ("env_kwargs={n_agnets: 3}", "n_agnets"),
         ("novalue", "key=value"),
     ],
@@ -323,3 +324,33 @@ def test_training_with_the_mask_term_logs_it(tmp_path):
     column = rows[0].split(",").index("train/mask_loss")
     values = [float(r.split(",")[column]) for r in rows[1:] if r.split(",")[column]]
     assert values and all(v >= 0 for v in values)
+
+
+def test_critic_warmup_trains_the_critic_heads_only(tmp_path):
+    """With the warm-up longer than the run, PPO leaves every actor and extractor weight of its
+    init_from checkpoint as it was and changes the critic's heads (formation-3's DAgger warm
+    start is off, since it trains every weight)."""
+    import torch
+    from stable_baselines3 import PPO
+
+    tiny = TINY[1:] + ["n_timesteps=600", "imitation=null"]
+    first = load_config("mafcoa", "formation-3", overrides=tiny)
+    start = train(first, log_root=tmp_path / "a", verbose=False) / "formation-3.zip"
+    warm = load_config(
+        "mafcoa",
+        "formation-3",
+        overrides=tiny + [f"init_from={start}", "critic_warmup_steps=100000", "seed=1"],
+    )
+    after = train(warm, log_root=tmp_path / "b", verbose=False) / "formation-3.zip"
+    before = PPO.load(start, device="cpu").policy.state_dict()
+    trained = PPO.load(after, device="cpu").policy
+    critic = [k for k in before if k.startswith(("mlp_extractor.value_net.", "value_net."))]
+    assert critic and len(critic) < len(before)
+    for name, value in trained.state_dict().items():
+        same = torch.equal(value, before[name])
+        assert same != (name in critic), name
+    # a warm-up shorter than the run lets the rest of the policy train after it
+    warm.critic_warmup_steps = 300
+    shorter = train(warm, log_root=tmp_path / "c", verbose=False) / "formation-3.zip"
+    moved = PPO.load(shorter, device="cpu").policy.state_dict()
+    assert not torch.equal(moved["action_net.weight"], before["action_net.weight"])

@@ -9,11 +9,13 @@
 # term, so this is unshielded PPO from the shipped zip plus the term (runs go to logs/exp_teachmaskmixcoefCOEF_...).
 # ACTS=none (COEF 0): no mask at all, plain PPO with the same settings, the control of ACTS=false (logs/exp_plainppomix_...).
 # OBST=12: every episode at 12 obstacles (as P18c) instead of the mix; the run folder gets the suffix _12obst.
-# Usage: bash scripts/probes/p18/shield_ppo_mix.sh ALGO TIMESTEPS [SEED] [LR] [COEF] [ACTS] [OBST]   (ALGO: mafcoa|original;
+# WARMUP>0: the first WARMUP agent-steps train the critic's heads only (critic_warmup_steps); suffix _warmupWARMUP.
+# Usage: bash scripts/probes/p18/shield_ppo_mix.sh ALGO TIMESTEPS [SEED] [LR] [COEF] [ACTS] [OBST] [WARMUP]
+#   (ALGO: mafcoa|original;
 # resumable: a second call with the same arguments goes on with train --resume)
 set -e
 cd "$(dirname "$0")/../../.."
-ALGO=${1:?algo}; STEPS=${2:?timesteps}; SEED=${3:-8}; LR=${4:-1e-4}; COEF=${5:-0}; ACTS=${6:-true}; OBST=${7:-mix}
+ALGO=${1:?algo}; STEPS=${2:?timesteps}; SEED=${3:-8}; LR=${4:-1e-4}; COEF=${5:-0}; ACTS=${6:-true}; OBST=${7:-mix}; WARMUP=${8:-0}
 case $ALGO in
   mafcoa|original) ;;
   *) echo "ALGO must be mafcoa or original, not $ALGO" >&2; exit 2 ;;
@@ -38,6 +40,9 @@ case $OBST in
   12) ROOT=${ROOT}_12obst; LOG=${LOG%.log}_12obst.log; obst=(--set "env_kwargs={n_obstacles: 12}") ;;
   *) echo "OBST must be mix or 12, not $OBST" >&2; exit 2 ;;
 esac
+if [ "$WARMUP" != 0 ]; then
+  ROOT=${ROOT}_warmup$WARMUP; LOG=${LOG%.log}_warmup$WARMUP.log; obst+=(--set critic_warmup_steps=$WARMUP)
+fi
 RUN=$ROOT/$ALGO/obstacles-6_1
 mkdir -p logs/probes
 extra=""; [ -d $RUN ] && extra="--resume --run-dir $RUN"
