@@ -20,6 +20,10 @@ case $ALGO in
   mafcoa|original) ;;
   *) echo "ALGO must be mafcoa or original, not $ALGO" >&2; exit 2 ;;
 esac
+case $ACTS in
+  true|false|none) ;;
+  *) echo "ACTS must be true, false or none, not $ACTS" >&2; exit 2 ;;
+esac
 ROOT=logs/exp_shieldppomix_lr${LR}_s$SEED; LOG=logs/probes/p18f_${ALGO}_lr${LR}_s$SEED.log; coef=""
 if [ "$COEF" != 0 ]; then
   ROOT=logs/exp_shieldppomixcoef${COEF}_lr${LR}_s$SEED; LOG=logs/probes/p18g_${ALGO}_coef${COEF}_lr${LR}_s$SEED.log
@@ -34,14 +38,14 @@ elif [ "$ACTS" = none ]; then
   ROOT=logs/exp_plainppomix_lr${LR}_s$SEED; LOG=logs/probes/p18g_plain_${ALGO}_lr${LR}_s$SEED.log
   MASK=null
 fi
-obst=()
+more=()  # the settings OBST and WARMUP add
 case $OBST in
   mix) ;;
-  12) ROOT=${ROOT}_12obst; LOG=${LOG%.log}_12obst.log; obst=(--set "env_kwargs={n_obstacles: 12}") ;;
+  12) ROOT=${ROOT}_12obst; LOG=${LOG%.log}_12obst.log; more=(--set "env_kwargs={n_obstacles: 12}") ;;
   *) echo "OBST must be mix or 12, not $OBST" >&2; exit 2 ;;
 esac
 if [ "$WARMUP" != 0 ]; then
-  ROOT=${ROOT}_warmup$WARMUP; LOG=${LOG%.log}_warmup$WARMUP.log; obst+=(--set critic_warmup_steps=$WARMUP)
+  ROOT=${ROOT}_warmup$WARMUP; LOG=${LOG%.log}_warmup$WARMUP.log; more+=(--set critic_warmup_steps=$WARMUP)
 fi
 RUN=$ROOT/$ALGO/obstacles-6_1
 mkdir -p logs/probes
@@ -49,4 +53,4 @@ extra=""; [ -d $RUN ] && extra="--resume --run-dir $RUN"
 .venv/bin/python -m sb3_mafcoa train --algo $ALGO --scenario obstacles-6 --log-root $ROOT $extra --no-progress \
   --set seed=$SEED --set n_timesteps=$STEPS --set torch_threads=1 --set eval_freq=50000 --set eval_episodes=30 \
   --set init_from=sb3_mafcoa/checkpoints/${ALGO}_obstacles-6.zip \
-  --set "policy_kwargs.safety_mask=$MASK" --set ppo.learning_rate=$LR --set ppo.ent_coef=0.0 $coef "${obst[@]}" >> $LOG 2>&1
+  --set "policy_kwargs.safety_mask=$MASK" --set ppo.learning_rate=$LR --set ppo.ent_coef=0.0 $coef "${more[@]}" >> $LOG 2>&1
