@@ -76,7 +76,8 @@ class IndicatorCallback(BaseCallback):
     ``rollout/collisions`` (per agent per episode) and ``train/policy_entropy`` (the paper's
     "distance entropy" is the policy's entropy, ``-train/entropy_loss``; design doc §2).
     SB3 logs ``train/value_loss`` itself. With ``policy_kwargs.mask_loss_coef`` > 0 it also logs
-    ``train/mask_loss``, the mean mask term of the last update (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`)."""
+    ``train/mask_loss``, the mean mask term of the last update
+    (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`)."""
 
     KEYS = ("success", "min_distance", "steps_to_form")
 
@@ -111,8 +112,8 @@ class IndicatorCallback(BaseCallback):
 class CriticWarmupCallback(BaseCallback):
     """Until ``steps`` agent-steps, only the critic's heads train: every other parameter of the
     policy has ``requires_grad`` off, so PPO's update leaves the actor (and the shared extractor)
-    as it is while the value head fits the returns. The flags come back at ``steps``, or when
-    training ends first.
+    as it is while the value head fits the returns. The flags come back after the rollout that
+    reaches ``steps`` (before its update), or when training ends first.
 
     :param steps: agent-steps (``model.num_timesteps``) of the warm-up.
     """
@@ -139,9 +140,12 @@ class CriticWarmupCallback(BaseCallback):
         self._frozen = []
 
     def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        # checked once per rollout, before the update it decides (not at every env step)
         if self._frozen and self.model.num_timesteps >= self.steps:
             self._release()
-        return True
 
     def _on_training_end(self) -> None:
         self._release()

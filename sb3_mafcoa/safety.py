@@ -333,8 +333,12 @@ class SafetyMaskMixin(ActorCriticPolicy):
             return self._get_action_dist_from_latent(latent_pi)
         keep = self.safe_actions(obs)
         assert keep is not None
-        logits = mask_logits(self.action_net(latent_pi), keep)
-        return self.action_dist.proba_distribution(action_logits=logits)
+        return self._distribution(self.action_net(latent_pi), keep)
+
+    def _distribution(self, logits: Tensor, keep: Tensor) -> Distribution:
+        """The action distribution of the unmasked ``logits``, ``keep`` applied if the mask acts."""
+        acting = mask_logits(logits, keep) if self.mask_acts else logits
+        return self.action_dist.proba_distribution(action_logits=acting)
 
     def actor_latent(self, obs: PyTorchObs) -> Tensor:
         """The actor head's output (SB3's ``get_distribution`` path)."""
@@ -367,8 +371,7 @@ class SafetyMaskMixin(ActorCriticPolicy):
         keep = self.safe_actions(obs)
         assert keep is not None
         logits = self.action_net(latent_pi)
-        acting = mask_logits(logits, keep) if self.mask_acts else logits
-        distribution = self.action_dist.proba_distribution(action_logits=acting)
+        distribution = self._distribution(logits, keep)
         log_prob = distribution.log_prob(actions)
         if self.mask_loss_coef > 0:
             term = unsafe_mass_loss(logits, keep)
