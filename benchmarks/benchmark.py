@@ -1,7 +1,7 @@
 """Speed and memory figures of sb3_mafcoa, each beside a reference measured in the same run.
 
     python benchmarks/benchmark.py                 # everything
-    python benchmarks/benchmark.py --only env      # one section: env, gat, learn, scale, memory, procs, latency, shield
+    python benchmarks/benchmark.py --only env      # one section: env, gat, learn, scale, memory, procs, latency, shield, threads
 
 Sections:
   env      formation_v0 agent-steps/s with random actions (N=3, 6; 0 and 12 obstacles), one env,
@@ -17,12 +17,17 @@ Sections:
            against the whole extractor.
   shield   a team's deterministic decision with the safety mask (sb3_mafcoa.safety) against the
            same policy without it, 12 obstacles.
+  threads  seconds of one seeded evaluation (the shipped 6-agent MAFC-OA, 12 obstacles) with 1 and
+           2 torch threads, alone and as two processes at once, against 1 thread alone.
 mpe2 is optional (pip install .[bench]); without it the env section says so.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
 import time
 import tracemalloc
 from typing import Any
@@ -394,7 +399,51 @@ def section_shield(repeats: int = 200) -> None:
         )
 
 
-SECTIONS = ("env", "gat", "learn", "scale", "memory", "procs", "latency", "shield")
+_TIMED_EVALUATION = """
+import sys, time, torch
+from stable_baselines3 import PPO
+from sb3_mafcoa.evaluation import evaluate
+from sb3_mafcoa.pretrained import pretrained_path
+torch.set_num_threads(int(sys.argv[1]))
+model = PPO.load(pretrained_path("mafcoa", "obstacles-6"), device="cpu")
+start = time.perf_counter()
+evaluate(model, "obstacles-6", int(sys.argv[2]), 20000, n_obstacles=12)
+print(time.perf_counter() - start)
+"""
+
+
+def _evaluation_seconds(threads: int, copies: int, episodes: int) -> float:
+    """Mean seconds of ``copies`` evaluations run at once, each its own process."""
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _TIMED_EVALUATION, str(threads), str(episodes)],
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        for _ in range(copies)
+    ]
+    outputs = [proc.communicate()[0] for proc in procs]
+    if any(proc.returncode for proc in procs):
+        raise RuntimeError(f"a timed evaluation failed: {outputs}")
+    return float(np.mean([float(out.split()[-1]) for out in outputs]))
+
+
+def section_threads(episodes: int = 20) -> None:
+    print(
+        f"\n## threads: {episodes} seeded episodes of mafcoa_obstacles-6 at 12 obstacles, seconds "
+        "per evaluation (each its own process)"
+    )
+    print("| torch threads | processes at once | seconds | / 1 thread alone |\n|---|---|---|---|")
+    reference = _evaluation_seconds(1, 1, episodes)
+    print(f"| 1 | 1 | {reference:.1f} | 1.00 |", flush=True)
+    for threads, copies in ((2, 1), (1, 2), (2, 2)):
+        seconds = _evaluation_seconds(threads, copies, episodes)
+        print(f"| {threads} | {copies} | {seconds:.1f} | {seconds / reference:.2f} |", flush=True)
+
+
+SECTIONS = ("env", "gat", "learn", "scale", "memory", "procs", "latency", "shield", "threads")
 
 
 def main() -> None:
@@ -424,6 +473,8 @@ def main() -> None:
         section_latency()
     if "shield" in chosen:
         section_shield()
+    if "threads" in chosen:
+        section_threads()
 
 
 if __name__ == "__main__":

@@ -285,8 +285,26 @@ def cmd_main(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------- parser
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be an integer >= 1")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sb3_mafcoa", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--torch-threads",
+        type=_positive_int,
+        default=1,
+        help="torch threads of this process (default 1; train uses its config's torch_threads). "
+        "One is as fast here, and two processes of two threads each on two cores run 29x "
+        "slower (docs/benchmarks.md, threads)",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     def add_train_args(p: argparse.ArgumentParser) -> None:
@@ -448,6 +466,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(args.torch_threads)
     try:
         return args.func(args)
     except (ConfigError, CheckpointError, ValueError, FileNotFoundError) as exc:

@@ -233,6 +233,24 @@ def train(
         config.save(run_dir / "config.yml")
 
     env = build_env(config)
+    try:
+        return _train_on(env, config, run_dir, resume, resume_imitation, progress_bar, verbose)
+    finally:
+        # also after Ctrl-C, SIGTERM or an error: SuperSuit's env workers (n_procs > 1) are not
+        # daemon processes, and Python waits for them at exit, so an unclosed env hangs the CLI
+        env.close()
+
+
+def _train_on(
+    env: VecEnv,
+    config: TrainConfig,
+    run_dir: Path,
+    resume: bool,
+    resume_imitation: bool,
+    progress_bar: bool,
+    verbose: bool,
+) -> Path:
+    """:func:`train` after its run folder and env are set up (``train`` closes the env)."""
     if resume_imitation:
         model = _model_after_last_round(config, env, run_dir)
         env = model.get_env()
@@ -330,7 +348,6 @@ def train(
     (run_dir / "run_info.json").write_text(json.dumps(timing, indent=2))
     if verbose:
         print(f"[train] done in {elapsed:.0f}s; model {final}", flush=True)
-    env.close()
     return run_dir
 
 

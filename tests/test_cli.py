@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -138,6 +139,24 @@ def test_classical_controller_evaluates(capsys):
     assert "| formation-3 | 3 | 0 | 3 | 1.00 |" in out
 
 
+def test_torch_threads_option_sets_the_process_threads(capsys):
+    import torch
+
+    before = torch.get_num_threads()
+    evaluate = ["evaluate", "--scenario", "formation-3", "--episodes", "1"]
+    try:
+        assert main(["--torch-threads", "2", *evaluate]) == 0
+        assert torch.get_num_threads() == 2
+        assert main(evaluate) == 0
+        assert torch.get_num_threads() == 1  # the default
+    finally:
+        torch.set_num_threads(before)
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(["--torch-threads", "0", *evaluate])
+    assert "--torch-threads: '0': must be an integer >= 1" in capsys.readouterr().err
+
+
 def test_planner_expert_evaluates(capsys):
     assert (
         main(["evaluate", "--expert", "planner", "--scenario", "obstacles-3", "--episodes", "2"])
@@ -209,6 +228,47 @@ def test_sigterm_saves_like_ctrl_c(tmp_path):
 
     saved = PPO.load(tmp_path / "mafcoa" / "formation-3_1" / "checkpoints" / "last.zip")
     assert 0 < saved.num_timesteps < 1800
+
+
+def test_kill_pid_ends_a_run_with_worker_processes(tmp_path):
+    """``kill PID`` of a CLI run with ``n_procs=2`` saves ``last.zip``, and the process and its
+    env workers exit. (SuperSuit's workers are not daemons: before the env was closed on an
+    interrupt, the CLI saved, printed "interrupted" and then hung at exit, waiting for them.)"""
+    command = [sys.executable, "-m", "sb3_mafcoa", "train", "--algo", "mafcoa"]
+    command += ["--scenario", "formation-3", "--log-root", str(tmp_path), "--no-progress"]
+    for setting in TINY[1:] + ["n_timesteps=1000000", "n_procs=2", "imitation=null"]:
+        command += ["--set", setting]
+    proc = subprocess.Popen(
+        command,
+        cwd=Path(__file__).resolve().parents[1],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,  # its own process group, so the workers can be found
+    )
+    progress = tmp_path / "mafcoa" / "formation-3_1" / "progress.csv"
+    try:
+        for _ in range(600):  # until the first PPO update is logged (at most 120 s)
+            if progress.is_file() and len(progress.read_text().splitlines()) >= 2:
+                break
+            assert proc.poll() is None, proc.stderr.read().decode()
+            time.sleep(0.2)
+        else:
+            pytest.fail("no PPO update logged within 120 s")
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 130
+        assert "interrupted" in proc.stderr.read().decode()
+        time.sleep(1)
+        with pytest.raises(ProcessLookupError):  # no worker left in the process group
+            os.killpg(proc.pid, 0)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    from stable_baselines3 import PPO
+
+    saved = PPO.load(progress.parent / "checkpoints" / "last.zip")
+    assert saved.num_timesteps > 0
 
 
 def test_resume_keeps_the_runs_settings_and_refuses_changed_ones(tmp_path, capsys):

@@ -12,6 +12,7 @@ import argparse
 import json
 import time
 
+import torch
 import yaml
 from stable_baselines3 import PPO
 
@@ -49,6 +50,7 @@ def main() -> None:
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--out")
     args = ap.parse_args()
+    torch.set_num_threads(1)  # as fast alone, and parallel probes do not oversubscribe the cores
     arms = ([] if args.no_baseline else [None]) + [yaml.safe_load(m) for m in args.mask]
     rows = []
     for settings in arms:
