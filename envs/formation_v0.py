@@ -34,7 +34,9 @@ Reward of agent i per step: ``-mean_j clip(d_j, 0, 2) - individual_coef * d_i
 + success_bonus * success`` where d_i is i's distance to its Hungarian-assigned vertex.
 
 Success: no collision so far, the centre has reached T and every d_i < ``success_tol``. The
-episode then terminates; otherwise it is truncated after ``max_steps``. The last step's info of
+episode then terminates; otherwise it is truncated after ``max_steps``. (With the training option
+``bonus_requires_clean=False`` the bonus and the end come at "formed at T" after a collision too;
+``success`` is unchanged.) The last step's info of
 every agent carries ``success``, ``min_distance``, ``steps_to_form``, ``collisions_obstacle``,
 ``collisions_agent`` (its own counts) and ``episode_steps``.
 

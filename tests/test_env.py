@@ -181,15 +181,50 @@ def test_no_success_before_arrival_and_truncation():
     }
 
 
-def test_success_fails_after_collision():
-    env = make_env("formation-3")
-    env.reset(seed=0)
-    env.collisions_agent[:] = [1, 1, 0]
-    env.arc = env.path.length
-    env.centre = env.path.target.copy()
-    env.pos = _place_in_formation(env)
-    _, _, term, _, _ = env.step({a: 0 for a in env.agents})
-    assert not any(term.values())
+def test_success_fails_after_collision_and_the_bonus_follows_the_training_option():
+    """A team formed at T after a collision has no success. By default (the task) it gets no
+    bonus and goes on; ``bonus_requires_clean=False`` pays the bonus and ends the episode."""
+    rewards = {}
+    for requires_clean in (True, False):
+        env = make_env("formation-3", bonus_requires_clean=requires_clean)
+        env.reset(seed=0)
+        env.collisions_agent[:] = [1, 1, 0]
+        env.arc = env.path.length
+        env.centre = env.path.target.copy()
+        env.pos = _place_in_formation(env)
+        _, rew, term, _, info = env.step({a: 0 for a in env.agents})
+        assert all(term.values()) is not requires_clean
+        assert not env.success and (requires_clean or info["agent_0"]["success"] is False)
+        rewards[requires_clean] = rew["agent_2"]
+    assert rewards[False] - rewards[True] == pytest.approx(env.config.success_bonus)
+
+
+def test_bonus_option_changes_nothing_before_a_collision():
+    """Driven by the classical controller in lockstep, the two settings give the same
+    observations and rewards up to the first collision, and the same success flag."""
+    from envs.experts import make_expert
+
+    outcomes = set()
+    for seed in range(8):
+        envs = [
+            make_env("obstacles-3", n_obstacles=12, bonus_requires_clean=flag)
+            for flag in (True, False)
+        ]
+        expert = make_expert("classical", envs[0].config)
+        obs = [env.reset(seed=seed)[0] for env in envs]
+        while envs[0].agents and envs[1].agents:
+            clean = not (envs[0].collisions_obstacle.any() or envs[0].collisions_agent.any())
+            if clean:
+                for key in obs[0]["agent_0"]:
+                    np.testing.assert_array_equal(obs[0]["agent_0"][key], obs[1]["agent_0"][key])
+            actions = expert.act(obs[0])
+            steps = [env.step(actions) for env in envs]
+            obs = [step[0] for step in steps]
+            if clean:
+                assert steps[0][1] == steps[1][1]  # the rewards, up to the step that collides
+        assert envs[0].success == envs[1].success
+        outcomes.add((envs[0].success, bool(envs[0].collisions_obstacle.any())))
+    assert {(True, False), (False, True)} <= outcomes  # both kinds of episode were checked
 
 
 def test_kinematic_moves_exactly_one_step():
@@ -292,6 +327,8 @@ def test_render_rgb_array_and_gif(tmp_path):
         (dict(max_steps=0), "max_steps"),
         (dict(n_agnets=3), "n_agnets"),
         (dict(comm_range=-1.0), "comm_range"),
+        (dict(bonus_requires_clean="no"), "bonus_requires_clean"),
+        (dict(terminate_on_success=1), "terminate_on_success"),
     ],
 )
 def test_bad_config_raises_value_error_naming_parameter(kwargs, needle):

@@ -98,6 +98,12 @@ class FormationConfig:
     :param progress_coef: weight of the potential-based term ``d_i(t-1) - d_i(t)``.
     :param individual_coef: weight of the agent's own ``-d_i`` beside the shared term.
     :param terminate_on_success: end the episode (terminated) at success.
+    :param bonus_requires_clean: True (the task): the success bonus, and the end at success, need
+        a clean episode. False, a training option: they come when the team is formed at T even
+        after a collision. ``success`` (what evaluations count) still needs a clean episode, so
+        the success rate of a given run of actions is the same either way; what changes is that
+        the return no longer depends on a collision the observation does not show (a teammate's,
+        or one steps ago), so a critic can predict it (docs/experiments.md, P18h).
     :param render_mode: None or ``"rgb_array"``.
     :param render_size: side of a rendered frame in pixels.
     """
@@ -130,6 +136,7 @@ class FormationConfig:
     progress_coef: float = 5.0
     individual_coef: float = 0.5
     terminate_on_success: bool = True
+    bonus_requires_clean: bool = True
     render_mode: str | None = None
     render_size: int = 400
     obstacle_range: tuple[int, int] = field(init=False, repr=False, default=(0, 0))
@@ -177,6 +184,9 @@ class FormationConfig:
             if isinstance(self.ego_nodes, bool) or not isinstance(self.ego_nodes, int):
                 raise ValueError(f"ego_nodes={self.ego_nodes!r}: must be an integer >= 1 or None")
             _check_range("ego_nodes", self.ego_nodes, 1)
+        for name in ("terminate_on_success", "bonus_requires_clean"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}={getattr(self, name)!r}: must be true or false")
         for name in ("action_history", "max_steps", "render_size", "ego_hops"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):

@@ -167,7 +167,9 @@ class FormationEnv(ParallelEnv):
         if formed and self.steps_to_form is None:
             self.steps_to_form = self.steps
         clean = not (self.collisions_obstacle.any() or self.collisions_agent.any())
-        self.success = bool(clean and self.arrived and formed)
+        formed_at_target = bool(self.arrived and formed)
+        self.success = clean and formed_at_target
+        paid = self.success if cfg.bonus_requires_clean else formed_at_target
 
         d = self.distances
         proximity = self._proximity() if cfg.proximity_penalty > 0 else 0.0
@@ -177,9 +179,9 @@ class FormationEnv(ParallelEnv):
             + cfg.progress_coef * (prev_d - d)
             - cfg.collision_penalty * (hit_obstacle + hit_agent)
             - cfg.proximity_penalty * proximity
-            + cfg.success_bonus * self.success
+            + cfg.success_bonus * paid
         )
-        terminated = self.success and cfg.terminate_on_success
+        terminated = paid and cfg.terminate_on_success
         truncated = (not terminated) and self.steps >= cfg.max_steps
         obs = self._observations()
         infos: dict[str, dict] = {a: {} for a in self.agents}

@@ -10,12 +10,14 @@
 # ACTS=none (COEF 0): no mask at all, plain PPO with the same settings, the control of ACTS=false (logs/exp_plainppomix_...).
 # OBST=12: every episode at 12 obstacles (as P18c) instead of the mix; the run folder gets the suffix _12obst.
 # WARMUP>0: the first WARMUP agent-steps train the critic's heads only (critic_warmup_steps); suffix _warmupWARMUP.
-# Usage: bash scripts/probes/p18/shield_ppo_mix.sh ALGO TIMESTEPS [SEED] [LR] [COEF] [ACTS] [OBST] [WARMUP]
+# P18h (twenty-fifth session): VF (default 0.5, the config's) sets ppo.vf_coef; any other value adds the suffix _vfVF.
+# The critic shares MAFC-OA's extractor, so VF is the weight of the value loss's gradient in the actor's features.
+# Usage: bash scripts/probes/p18/shield_ppo_mix.sh ALGO TIMESTEPS [SEED] [LR] [COEF] [ACTS] [OBST] [WARMUP] [VF]
 #   (ALGO: mafcoa|original;
 # resumable: a second call with the same arguments goes on with train --resume)
 set -e
 cd "$(dirname "$0")/../../.."
-ALGO=${1:?algo}; STEPS=${2:?timesteps}; SEED=${3:-8}; LR=${4:-1e-4}; COEF=${5:-0}; ACTS=${6:-true}; OBST=${7:-mix}; WARMUP=${8:-0}
+ALGO=${1:?algo}; STEPS=${2:?timesteps}; SEED=${3:-8}; LR=${4:-1e-4}; COEF=${5:-0}; ACTS=${6:-true}; OBST=${7:-mix}; WARMUP=${8:-0}; VF=${9:-0.5}
 case $ALGO in
   mafcoa|original) ;;
   *) echo "ALGO must be mafcoa or original, not $ALGO" >&2; exit 2 ;;
@@ -46,6 +48,9 @@ case $OBST in
 esac
 if [ "$WARMUP" != 0 ]; then
   ROOT=${ROOT}_warmup$WARMUP; LOG=${LOG%.log}_warmup$WARMUP.log; more+=(--set critic_warmup_steps=$WARMUP)
+fi
+if [ "$VF" != 0.5 ]; then
+  ROOT=${ROOT}_vf$VF; LOG=${LOG%.log}_vf$VF.log; more+=(--set ppo.vf_coef=$VF)
 fi
 RUN=$ROOT/$ALGO/obstacles-6_1
 mkdir -p logs/probes
