@@ -238,25 +238,27 @@ def test_kill_pid_ends_a_run_with_worker_processes(tmp_path):
     command += ["--scenario", "formation-3", "--log-root", str(tmp_path), "--no-progress"]
     for setting in TINY[1:] + ["n_timesteps=1000000", "n_procs=2", "imitation=null"]:
         command += ["--set", setting]
-    proc = subprocess.Popen(
-        command,
-        cwd=Path(__file__).resolve().parents[1],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        start_new_session=True,  # its own process group, so the workers can be found
-    )
+    stderr = tmp_path / "stderr.txt"
+    with stderr.open("w") as err:  # a file, not a pipe that could fill and block the run
+        proc = subprocess.Popen(
+            command,
+            cwd=Path(__file__).resolve().parents[1],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            start_new_session=True,  # its own process group, so the workers can be found
+        )
     progress = tmp_path / "mafcoa" / "formation-3_1" / "progress.csv"
     try:
         for _ in range(600):  # until the first PPO update is logged (at most 120 s)
             if progress.is_file() and len(progress.read_text().splitlines()) >= 2:
                 break
-            assert proc.poll() is None, proc.stderr.read().decode()
+            assert proc.poll() is None, stderr.read_text()
             time.sleep(0.2)
         else:
             pytest.fail("no PPO update logged within 120 s")
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=60) == 130
-        assert "interrupted" in proc.stderr.read().decode()
+        assert "interrupted" in stderr.read_text()
         time.sleep(1)
         with pytest.raises(ProcessLookupError):  # no worker left in the process group
             os.killpg(proc.pid, 0)

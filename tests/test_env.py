@@ -215,8 +215,9 @@ def test_bonus_option_changes_nothing_before_a_collision():
         while envs[0].agents and envs[1].agents:
             clean = not (envs[0].collisions_obstacle.any() or envs[0].collisions_agent.any())
             if clean:
-                for key in obs[0]["agent_0"]:
-                    np.testing.assert_array_equal(obs[0]["agent_0"][key], obs[1]["agent_0"][key])
+                for agent, agent_obs in obs[0].items():
+                    for key, value in agent_obs.items():
+                        np.testing.assert_array_equal(value, obs[1][agent][key])
             actions = expert.act(obs[0])
             steps = [env.step(actions) for env in envs]
             obs = [step[0] for step in steps]

@@ -103,7 +103,7 @@ class FormationConfig:
         after a collision. ``success`` (what evaluations count) still needs a clean episode, so
         the success rate of a given run of actions is the same either way; what changes is that
         the return no longer depends on a collision the observation does not show (a teammate's,
-        or one steps ago), so a critic can predict it (docs/experiments.md, P18h).
+        or one some steps ago; docs/experiments.md, P18h).
     :param render_mode: None or ``"rgb_array"``.
     :param render_size: side of a rendered frame in pixels.
     """
