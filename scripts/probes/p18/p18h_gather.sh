@@ -26,5 +26,9 @@ rows+=(P18h_n3_lambda1_nsteps512_s8_1M=$N3L/checkpoints/step_1000008.zip P18h_n3
 for run in plain_vf0.01_s8=$VF teach5_vf0.01_s8=$TV markov_pen10_s8=$M8 lambda1_nsteps512_s9=$C9; do
   rows+=(P18h_${run%%=*}_final=${run#*=}/obstacles-6.zip)
 done
+E32=$L/exp_p18h_lambda1_nsteps512_envs32_s8/mafcoa/obstacles-6_1; N3E32=$L/exp_p18h_n3_lambda1_nsteps512_envs32_s8/mafcoa/obstacles-3_1
+rows+=(P18h_lambda1_nsteps512_envs32_s8_500k=$E32/checkpoints/step_500160.zip P18h_lambda1_nsteps512_envs32_s8_final=$E32/obstacles-6.zip)
+rows+=(P18h_n3_lambda1_nsteps512_envs32_s8_500k=$N3E32/checkpoints/step_500064.zip P18h_n3_lambda1_nsteps512_envs32_s8_1M=$N3E32/checkpoints/step_1000032.zip)
+rows+=(P18h_n3_lambda1_nsteps512_envs32_s8_1500k=$N3E32/checkpoints/step_1500000.zip P18h_n3_lambda1_nsteps512_envs32_s8_final=$N3E32/obstacles-3.zip)
 rows+=(E86_n3=$S/mafcoa_obstacles-3.zip)
 .venv/bin/python scripts/probes/p18/gather_probes.py docs/results/p18h_probe_seeds.jsonl "${rows[@]}"
