@@ -259,8 +259,7 @@ def test_kill_pid_ends_a_run_with_worker_processes(tmp_path):
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=60) == 130
         assert "interrupted" in stderr.read_text()
-        time.sleep(1)
-        with pytest.raises(ProcessLookupError):  # no worker left in the process group
+        with pytest.raises(ProcessLookupError):  # no worker left (env.close() joined them)
             os.killpg(proc.pid, 0)
     finally:
         try:
