@@ -76,7 +76,8 @@ class IndicatorCallback(BaseCallback):
     ``rollout/collisions`` (per agent per episode) and ``train/policy_entropy`` (the paper's
     "distance entropy" is the policy's entropy, ``-train/entropy_loss``; design doc §2).
     SB3 logs ``train/value_loss`` itself. With ``policy_kwargs.mask_loss_coef`` > 0 it also logs
-    ``train/mask_loss``, the mean mask term of the last update
+    ``train/mask_loss``, the mean mask term of the last update, and with ``anchor_kl_coef`` > 0
+    ``train/anchor_kl``, the mean KL divergence to the anchor in the last update, before its coef
     (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`)."""
 
     KEYS = ("success", "min_distance", "steps_to_form")
@@ -107,6 +108,10 @@ class IndicatorCallback(BaseCallback):
         mask_loss = pop_mask_loss() if pop_mask_loss is not None else None
         if mask_loss is not None:
             self.logger.record("train/mask_loss", mask_loss)
+        pop_anchor_kl = getattr(self.model.policy, "pop_anchor_kl", None)
+        anchor_kl = pop_anchor_kl() if pop_anchor_kl is not None else None
+        if anchor_kl is not None:
+            self.logger.record("train/anchor_kl", anchor_kl)
 
 
 class CriticWarmupCallback(BaseCallback):

@@ -79,6 +79,10 @@ class TrainConfig:
     :param critic_warmup_steps: PPO's first agent-steps train the critic's heads only (the rest
         of the policy frozen; :class:`~sb3_mafcoa.callbacks.CriticWarmupCallback`), so a warm
         start's actor is not moved by advantages from an unfitted critic; 0: off.
+    :param anchor_kl_coef: PPO's loss gains this times the KL divergence from the policy PPO
+        starts from (the warm start: ``imitation``'s, else ``init_from``'s) to the current one
+        (:meth:`~sb3_mafcoa.safety.SafetyMaskMixin.set_anchor`), so that fine-tuning stays near
+        it; 0: off. Needs ``init_from`` or ``imitation``.
     """
 
     algo: str = "mafcoa"
@@ -101,6 +105,7 @@ class TrainConfig:
     init_from: str | None = None
     imitation: dict[str, Any] | None = None
     critic_warmup_steps: int = 0
+    anchor_kl_coef: float = 0.0
 
     def __post_init__(self) -> None:
         algo_spec(self.algo)
@@ -138,6 +143,17 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ConfigError(f"{name}={value!r}: must be an integer >= 0")
+        if (
+            isinstance(self.anchor_kl_coef, bool)
+            or not isinstance(self.anchor_kl_coef, (int, float))
+            or not self.anchor_kl_coef >= 0
+        ):
+            raise ConfigError(f"anchor_kl_coef={self.anchor_kl_coef!r}: must be a number >= 0")
+        if self.anchor_kl_coef > 0 and self.init_from is None and self.imitation is None:
+            raise ConfigError(
+                f"anchor_kl_coef={self.anchor_kl_coef!r} needs a policy to stay near: set "
+                "init_from or imitation (the anchor is the policy PPO starts from)"
+            )
         if self.init_from is not None and not Path(self.init_from).is_file():
             raise ConfigError(f"init_from={self.init_from!r}: checkpoint not found")
         if self.imitation is not None:

@@ -55,6 +55,7 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "weight_decay": 0.0,
     "learner_actions": "sampled",
     "expert_share": 0.0,
+    "danger_weight": 1.0,
 }
 #: how the learner acts in the rounds that follow it (``imitation.learner_actions``)
 LEARNER_ACTIONS = ("sampled", "argmax")
@@ -69,9 +70,34 @@ NON_OBSERVATION_KEYS = ("labels", "targets", "regrets", "rewards", "dones", "ret
 DEFAULT_EXPERT = "classical"
 
 
+def dagger_experts() -> dict[str, type]:
+    """The experts DAgger can imitate, by ``imitation.expert`` name: the hand-written ones of
+    :data:`envs.experts.EXPERTS`, each again behind the safety mask (``planner-shielded``, with
+    the expert's own ``expert_kwargs``; :func:`~sb3_mafcoa.safety.shielded_expert_class`), and
+    ``checkpoint``, a trained checkpoint
+    (:class:`~sb3_mafcoa.checkpoint_expert.CheckpointExpert`, ``expert_kwargs: {path: <zip>}``)."""
+    from envs.experts import EXPERTS
+    from sb3_mafcoa.checkpoint_expert import CheckpointExpert
+    from sb3_mafcoa.safety import SHIELDED_SUFFIX, shielded_expert_class
+
+    shielded = {
+        name + SHIELDED_SUFFIX: shielded_expert_class(cls, name + SHIELDED_SUFFIX)
+        for name, cls in EXPERTS.items()
+    }
+    return {**EXPERTS, **shielded, "checkpoint": CheckpointExpert}
+
+
+def make_dagger_expert(name: str, config: Any, **kwargs: Any) -> Any:
+    """The expert ``name`` of :func:`dagger_experts` for the env of ``config``."""
+    experts = dagger_experts()
+    if name not in experts:
+        raise ValueError(f"unknown expert {name!r}; known: {', '.join(experts)}")
+    return experts[name](config, **kwargs)
+
+
 def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
     """Defaults merged with ``settings``; unknown keys and bad values raise :class:`ConfigError`."""
-    from envs.experts import EXPERTS
+    EXPERTS = dagger_experts()
 
     accepted = [*IMITATION_DEFAULTS, "expert", "expert_kwargs"]
     for key in settings:
@@ -91,7 +117,14 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
         raise ConfigError(
             f"imitation.augment_symmetries={merged['augment_symmetries']!r}: must be true or false"
         )
-    for key in ("learning_rate", "value_coef", "soft_labels", "regret_weight", "weight_decay"):
+    for key in (
+        "learning_rate",
+        "value_coef",
+        "soft_labels",
+        "regret_weight",
+        "weight_decay",
+        "danger_weight",
+    ):
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
             raise ConfigError(f"imitation.{key}={value!r}: must be a number >= 0")
@@ -114,8 +147,13 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
             f"imitation.final_learning_rate={final!r}: must be a number > 0, or null to keep "
             "learning_rate in every round"
         )
-    for key in ("soft_labels", "regret_weight"):
-        if merged[key] > 0 and not hasattr(EXPERTS[merged["expert"]], "action_costs"):
+    if merged["danger_weight"] == 0:
+        raise ConfigError(
+            "imitation.danger_weight=0 would drop the danger rows from the fit; it must be > 0 "
+            "(1: no weighting)"
+        )
+    for key, inactive in (("soft_labels", 0), ("regret_weight", 0), ("danger_weight", 1)):
+        if merged[key] != inactive and not hasattr(EXPERTS[merged["expert"]], "action_costs"):
             with_costs = [name for name, cls in EXPERTS.items() if hasattr(cls, "action_costs")]
             raise ConfigError(
                 f"imitation.{key}={merged[key]!r} needs an expert with action costs "
@@ -156,7 +194,8 @@ def _excess_costs(costs: np.ndarray) -> np.ndarray:
 
 def soft_targets(costs: np.ndarray, temperature: float) -> np.ndarray:
     """``softmax(-costs / temperature)`` over the last axis, ``inf`` costs getting 0."""
-    weights = np.exp(-_excess_costs(costs) / temperature)
+    with np.errstate(over="ignore"):  # a huge excess (a masked wall move) divides to inf: weight 0
+        weights = np.exp(-_excess_costs(costs) / temperature)
     return (weights / weights.sum(axis=-1, keepdims=True)).astype(np.float32)
 
 
@@ -360,6 +399,7 @@ def fit_rows(
     regret_weight: float = 0.0,
     value_coef: float = 0.5,
     augment_symmetries: bool = False,
+    danger_weight: float = 1.0,
 ) -> tuple[float, float]:
     """Fit ``policy`` to stored rows with the DAgger loss (one DAgger round's fit).
 
@@ -375,6 +415,8 @@ def fit_rows(
     :param regret_weight: weight of the expected clipped regret (needs ``regrets``).
     :param value_coef: weight of the value regression on ``returns``.
     :param augment_symmetries: show each team through a random one of the arena's symmetries.
+    :param danger_weight: weight of the danger rows (some action's regret at the cap, in
+        ``regrets``) in the imitation loss, the other rows weighing 1 (a weighted mean).
     :return: the mean loss and the accuracy of the policy's modes, over all minibatches.
     """
     per_batch = max(1, batch_size // n)
@@ -395,12 +437,21 @@ def fit_rows(
             labels = tensors["labels"].long()
             log_probs, values, predicted = _imitation_terms(policy, batch)
             if soft_labels > 0:
-                imitation_loss = -(tensors["targets"] * log_probs).sum(dim=-1).mean()
+                per_row = -(tensors["targets"] * log_probs).sum(dim=-1)
             else:
-                imitation_loss = -log_probs.gather(1, labels[:, None]).mean()
+                per_row = -log_probs.gather(1, labels[:, None]).squeeze(1)
             if regret_weight > 0:
-                expected_regret = (log_probs.exp() * tensors["regrets"]).sum(dim=-1).mean()
-                imitation_loss = imitation_loss + regret_weight * expected_regret
+                expected_regret = (log_probs.exp() * tensors["regrets"]).sum(dim=-1)
+            if danger_weight == 1:  # the plain means (the same floating-point sums as before)
+                imitation_loss = per_row.mean()
+                if regret_weight > 0:
+                    imitation_loss = imitation_loss + regret_weight * expected_regret.mean()
+            else:
+                if regret_weight > 0:
+                    per_row = per_row + regret_weight * expected_regret
+                danger = (tensors["regrets"] >= REGRET_CAP).any(dim=-1)
+                weights = 1.0 + (danger_weight - 1.0) * danger.float()
+                imitation_loss = (weights * per_row).sum() / weights.sum()
             value_loss = torch.nn.functional.mse_loss(values, tensors["returns"])
             loss = imitation_loss + value_coef * value_loss
             optimizer.zero_grad()
@@ -429,6 +480,7 @@ def dagger_warm_start(
     weight_decay: float = 0.0,
     learner_actions: str = "sampled",
     expert_share: float = 0.0,
+    danger_weight: float = 1.0,
     verbose: bool = True,
     logger: Any = None,
     on_round_end: Callable[[DaggerState], None] | None = None,
@@ -468,6 +520,11 @@ def dagger_warm_start(
     :param expert_share: the share of teams (the first ``round(share * teams)``) that follow the
         expert in the learner's rounds too, so each round also stores the expert's own states;
         the reported rollout success is the other teams', the new rows' scores cover all teams.
+    :param danger_weight: weight of the danger rows in each fit, the rows where some action's
+        clipped regret is at :data:`REGRET_CAP` (a collision the planner predicts, or an action a
+        checkpoint expert's mask removes), against 1 for the others (:func:`fit_rows`). These
+        rows are a few percent of the data and carry the failures (docs/experiments.md, P12);
+        1 (the default) weighs every row alike. Needs an expert with action costs.
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
     :param on_round_end: called with the :class:`DaggerState` after each round, e.g. to
@@ -535,7 +592,7 @@ def dagger_warm_start(
             steps_per_iteration,
             True if it == 0 else mixed,
             soft_labels,
-            regret_weight > 0,
+            regret_weight > 0 or danger_weight != 1,
             deterministic=learner_actions == "argmax",
         )
         agent_steps += steps_per_iteration * rows
@@ -558,6 +615,7 @@ def dagger_warm_start(
             regret_weight=regret_weight,
             value_coef=value_coef,
             augment_symmetries=augment_symmetries,
+            danger_weight=danger_weight,
         )
         record = {
             "iteration": it,

@@ -36,6 +36,7 @@ in a way the mask would have to model); a training config refuses them
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 import numpy as np
@@ -269,6 +270,24 @@ def unsafe_mass_loss(logits: Tensor, keep: Tensor) -> Tensor:
     ).mean()
 
 
+def policy_copy(policy: ActorCriticPolicy) -> ActorCriticPolicy:
+    """A new policy of ``policy``'s class, constructor arguments and weights, e.g. an anchor for
+    :meth:`SafetyMaskMixin.set_anchor` (``copy.deepcopy`` refuses the non-leaf tensors that a
+    policy's modules may hold from their last forward pass)."""
+    twin = type(policy)(**policy._get_constructor_parameters())
+    twin.load_state_dict(policy.state_dict())
+    return twin.to(policy.device)
+
+
+def anchor_kl(anchor_logits: Tensor, logits: Tensor) -> Tensor:
+    """Mean over rows of ``KL(softmax(anchor_logits) || softmax(logits))``: the cross-entropy to
+    the anchor's action distribution less its entropy, so its gradient is a distillation loss
+    towards the anchor, and it is 0 where the two agree."""
+    anchor_log_p = torch.log_softmax(anchor_logits, dim=-1)
+    log_p = torch.log_softmax(logits, dim=-1)
+    return (anchor_log_p.exp() * (anchor_log_p - log_p)).sum(dim=-1).mean()
+
+
 class _AddLoss(torch.autograd.Function):
     """``forward(x, extra)`` is ``x``; ``backward`` passes ``x``'s gradient through and gives
     ``extra`` (a scalar) the gradient 1, as if ``extra`` had been added to the loss."""
@@ -294,6 +313,10 @@ class SafetyMaskMixin(ActorCriticPolicy):
         vetoes, so that it stays safe without the mask (without it, PPO under the mask leaves the
         masked actions' logits free to drift: docs/experiments.md, P18g). Needs ``safety_mask``;
         0 (the default) adds nothing. It acts only in training; ``predict`` is unchanged.
+
+    The mixin also holds the other term PPO's loss can carry here, the KL divergence to a frozen
+    copy of the policy (:meth:`set_anchor`; ``TrainConfig.anchor_kl_coef``): it is added in the
+    same :meth:`evaluate_actions`, from the same logits.
     """
 
     def __init__(
@@ -309,6 +332,10 @@ class SafetyMaskMixin(ActorCriticPolicy):
         self.mask_acts = self.safety_mask is not None and self.safety_mask["acts"]
         #: sum and count of the term's values since :meth:`pop_mask_loss` (for the logger)
         self._mask_loss_sum, self._mask_loss_count = 0.0, 0
+        #: ``(frozen policy, coef)`` from :meth:`set_anchor`, or ``None``. In a tuple, so that the
+        #: copy is no submodule: it stays out of the state dict and of the checkpoints.
+        self._anchor: tuple[ActorCriticPolicy, float] | None = None
+        self._anchor_kl_sum, self._anchor_kl_count = 0.0, 0
         super().__init__(*args, **kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -335,7 +362,7 @@ class SafetyMaskMixin(ActorCriticPolicy):
         assert keep is not None
         return self._distribution(self.action_net(latent_pi), keep)
 
-    def _distribution(self, logits: Tensor, keep: Tensor) -> Distribution:
+    def _distribution(self, logits: Tensor, keep: Tensor | None) -> Distribution:
         """The action distribution of the unmasked ``logits``, ``keep`` applied if the mask acts."""
         acting = mask_logits(logits, keep) if self.mask_acts else logits
         return self.action_dist.proba_distribution(action_logits=acting)
@@ -365,20 +392,56 @@ class SafetyMaskMixin(ActorCriticPolicy):
         """SB3's ``evaluate_actions`` under the mask. With ``mask_loss_coef`` > 0 the returned
         log-probabilities carry the mask term: PPO's ``loss.backward()`` adds its gradient
         (:class:`_AddLoss`), so SB3's PPO trains it without a copy of ``PPO.train``."""
-        if not self.mask_acts and self.mask_loss_coef == 0:
+        if not self.mask_acts and self.mask_loss_coef == 0 and self._anchor is None:
             return super().evaluate_actions(obs, actions)
         latent_pi, latent_vf = self._latents(obs)
-        keep = self.safe_actions(obs)
-        assert keep is not None
+        keep = self.safe_actions(obs)  # None without a mask
         logits = self.action_net(latent_pi)
         distribution = self._distribution(logits, keep)
         log_prob = distribution.log_prob(actions)
         if self.mask_loss_coef > 0:
+            assert keep is not None  # validate_mask_loss_coef: the term needs a mask
             term = unsafe_mass_loss(logits, keep)
             self._mask_loss_sum += float(term.detach())
             self._mask_loss_count += 1
             log_prob = _AddLoss.apply(log_prob, self.mask_loss_coef * term)
+        if self._anchor is not None:
+            anchor, coef = self._anchor
+            with torch.no_grad():
+                anchor_logits = anchor.action_net(anchor.actor_latent(obs))
+            term = anchor_kl(anchor_logits, logits)
+            self._anchor_kl_sum += float(term.detach())
+            self._anchor_kl_count += 1
+            log_prob = _AddLoss.apply(log_prob, coef * term)
         return self.value_net(latent_vf), log_prob, distribution.entropy()
+
+    def set_anchor(self, anchor: ActorCriticPolicy, coef: float) -> None:
+        """From now on, :meth:`evaluate_actions` adds ``coef`` x :func:`anchor_kl` (from
+        ``anchor``'s action distribution to this policy's, both unmasked) to PPO's loss, so that
+        PPO fine-tuning stays near a warm start (docs/experiments.md, P19). ``anchor`` is frozen
+        here (no gradients, eval mode) and is not saved with the policy.
+
+        :param anchor: a policy of the same spaces, e.g. :func:`policy_copy` of this one before
+            PPO; it must not itself hold an anchor.
+        :param coef: weight of the term, > 0.
+        """
+        if not coef > 0:
+            raise ValueError(f"anchor coef={coef!r}: must be > 0")
+        if anchor is self or getattr(anchor, "_anchor", None) is not None:
+            raise ValueError("the anchor must be a separate policy without an anchor of its own")
+        anchor.set_training_mode(False)
+        for parameter in anchor.parameters():
+            parameter.requires_grad_(False)
+        self._anchor = (anchor, float(coef))
+
+    def pop_anchor_kl(self) -> float | None:
+        """The mean anchor term (before its coef) over the updates since the last call (``None``
+        if none ran)."""
+        if self._anchor_kl_count == 0:
+            return None
+        mean = self._anchor_kl_sum / self._anchor_kl_count
+        self._anchor_kl_sum, self._anchor_kl_count = 0.0, 0
+        return mean
 
     def pop_mask_loss(self) -> float | None:
         """The mean mask term over the updates since the last call (``None`` if none ran)."""
@@ -427,6 +490,20 @@ class ShieldedExpert(LeastCostExpert):
         the planner's for a move into a wall, becomes the largest float, so a kept action
         always ranks above a removed one)."""
         costs = np.minimum(np.asarray(self.expert.costs(observation), dtype=np.float64), FLOAT_MAX)
+        return np.where(self.keep(observation).reshape(costs.shape), costs, np.inf)
+
+    def target_costs(self, observation: dict[str, Any]) -> np.ndarray:
+        """The expert's cost sets (:meth:`envs.planner.LatticePlanner.target_costs`), each
+        masked as in :meth:`costs`; an expert without them gives its one set of costs."""
+        if not hasattr(self.expert, "target_costs"):
+            return self.costs(observation)[None]
+        sets = np.minimum(
+            np.asarray(self.expert.target_costs(observation), dtype=np.float64), FLOAT_MAX
+        )
+        return np.where(self.keep(observation).reshape(sets.shape[1:])[None], sets, np.inf)
+
+    def keep(self, observation: dict[str, Any]) -> np.ndarray:
+        """The actions the mask keeps, ``(B, 5)`` booleans."""
         obs, index, _ = agent_batch(observation)
         prepared = {
             key: torch.as_tensor(np.asarray(obs[key], dtype=np.float32))
@@ -435,8 +512,29 @@ class ShieldedExpert(LeastCostExpert):
         prepared["agent_index"] = torch.nn.functional.one_hot(
             torch.as_tensor(index, dtype=torch.long), self.n_agents
         ).float()
-        keep = safe_actions(prepared, self.n_agents, **search_settings(self.safety_mask)).numpy()
-        return np.where(keep.reshape(costs.shape), costs, np.inf)
+        return safe_actions(prepared, self.n_agents, **search_settings(self.safety_mask)).numpy()
+
+
+def shielded_expert_class(base: type, name: str) -> type:
+    """A :class:`ShieldedExpert` class that takes ``base``'s constructor arguments and builds
+    ``base`` behind the mask with its default settings for the env (as
+    :func:`make_evaluated_expert` does), e.g. the DAgger expert ``planner-shielded``. It has
+    ``action_costs`` (the masked costs) where ``base`` has them, so soft labels and regrets
+    work with it.
+
+    :param base: an expert class of :data:`envs.experts.EXPERTS` (config first).
+    :param name: the shielded expert's name (for the mask's error messages).
+    """
+
+    def __init__(self: ShieldedExpert, config: Any, *args: Any, **kwargs: Any) -> None:
+        settings = safety_mask_for_env({}, config, name)
+        ShieldedExpert.__init__(self, base(config, *args, **kwargs), config.n_agents, settings)
+
+    __init__.__signature__ = inspect.signature(base.__init__)  # type: ignore[attr-defined]
+    attrs: dict[str, Any] = {"__init__": __init__, "__doc__": f"{base.__name__} behind the mask."}
+    if hasattr(base, "action_costs"):
+        attrs["action_costs"] = ShieldedExpert.costs
+    return type(f"Shielded{base.__name__}", (ShieldedExpert,), attrs)
 
 
 def expert_names() -> list[str]:

@@ -15,6 +15,7 @@ import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
@@ -270,6 +271,11 @@ def _train_on(
     if config.imitation is not None and (resume_imitation or not resume):
         warm_start(model, config, run_dir, verbose, resume=resume_imitation)
 
+    if config.anchor_kl_coef > 0:
+        model.policy.set_anchor(
+            _anchor_policy(model, config, run_dir, resume and not resume_imitation),
+            config.anchor_kl_coef,
+        )
     saver = CheckpointSaver(run_dir, config.checkpoint_freq)
     saver.init_callback(
         model
@@ -367,15 +373,19 @@ def warm_start(
     not saved: a resumed run's env starts again, reseeded with the seed plus the rounds done
     (:func:`_model_after_last_round`), so its later rounds see other scenes than an unstopped
     run's, and the two runs differ from the round after the stop on."""
-    from envs.experts import make_expert
     from envs.scenarios import scenario_config
-    from sb3_mafcoa.imitation import DEFAULT_EXPERT, DaggerState, dagger_warm_start
+    from sb3_mafcoa.imitation import (
+        DEFAULT_EXPERT,
+        DaggerState,
+        dagger_warm_start,
+        make_dagger_expert,
+    )
 
     settings = dict(config.imitation)
     name = settings.pop("expert", DEFAULT_EXPERT)
     expert_kwargs = settings.pop("expert_kwargs", {})
     try:
-        expert = make_expert(
+        expert = make_dagger_expert(
             name, scenario_config(config.scenario, **config.env_kwargs), **expert_kwargs
         )
     except (TypeError, ValueError) as exc:
@@ -436,6 +446,22 @@ def warm_start(
     atomic_save(model, run_dir / "imitation.zip")
 
 
+def _anchor_policy(
+    model: PPO, config: TrainConfig, run_dir: Path, ppo_resumed: bool
+) -> ActorCriticPolicy:
+    """A copy of the policy PPO starts from, for ``anchor_kl_coef``: ``model``'s own before PPO,
+    or, where ``model`` is a resumed PPO run, the warm start's weights again (``imitation.zip``
+    with ``imitation``, else ``init_from``; the anchor is not saved in the checkpoints)."""
+    from sb3_mafcoa.safety import policy_copy
+
+    anchor = policy_copy(model.policy)
+    if ppo_resumed:
+        source = run_dir / "imitation.zip" if config.imitation is not None else config.init_from
+        assert source is not None  # TrainConfig: anchor_kl_coef needs init_from or imitation
+        load_policy_weights(anchor, source)
+    return anchor
+
+
 def _with_saved_normaliser(env: VecEnv, config: TrainConfig, stats: Path) -> VecEnv:
     """``env`` with the reward normaliser's saved statistics, where the run normalises and
     they were saved."""
@@ -465,7 +491,12 @@ def _imitation_totals(run_dir: Path) -> dict[str, Any]:
 
 
 def init_weights(model: PPO, checkpoint: str | Path) -> None:
-    """Copy a checkpoint's policy weights into ``model`` (shapes must match; names the first
+    """Copy a checkpoint's policy weights into ``model`` (:func:`load_policy_weights`)."""
+    load_policy_weights(model.policy, checkpoint)
+
+
+def load_policy_weights(policy: ActorCriticPolicy, checkpoint: str | Path) -> None:
+    """Copy a checkpoint's policy weights into ``policy`` (shapes must match; names the first
     mismatch otherwise). A checkpoint without ``agent_ids`` or ``obstacle_context``
     (``features_extractor_kwargs``) may start a policy with them: the weights they widen get zero
     columns for the new inputs, so the policy computes what the checkpoint does until training
@@ -477,8 +508,8 @@ def init_weights(model: PPO, checkpoint: str | Path) -> None:
     checkpoint_spaces(checkpoint)  # clear error for a missing or corrupt file
     _, params, _ = load_from_zip_file(checkpoint, device="cpu")
     source = params["policy"]
-    target = model.policy.state_dict()
-    appended = getattr(model.policy.features_extractor, "appended_inputs", list)()
+    target = policy.state_dict()
+    appended = getattr(policy.features_extractor, "appended_inputs", list)()
     if appended:
         source = _with_zero_input_columns(source, target, appended)
     for key, value in target.items():
@@ -488,7 +519,7 @@ def init_weights(model: PPO, checkpoint: str | Path) -> None:
                 f"init_from {checkpoint}: weight {key} is {got}, this policy "
                 f"needs {tuple(value.shape)} (different policy sizes?)"
             )
-    model.policy.load_state_dict(source)
+    policy.load_state_dict(source)
 
 
 def _with_zero_input_columns(

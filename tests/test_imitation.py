@@ -227,6 +227,57 @@ def test_regret_weight_lowers_the_expected_regret():
     assert expected_regret_after(50.0) < 0.8 * expected_regret_after(0.0)
 
 
+def test_danger_weight_is_a_weighted_mean_over_the_danger_rows():
+    """One full-batch SGD step of ``fit_rows`` with ``danger_weight`` equals a step on the
+    imitation loss weighted by hand (danger rows: some action's regret at the cap)."""
+    planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
+    start = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+    rows = _planner_held_out(start, planner, 40, soft_labels=0.05, regrets=True)
+    rows["returns"] = np.zeros(len(rows["labels"]), dtype=np.float32)
+    danger = (rows["regrets"] >= REGRET_CAP).any(-1)
+    assert 0 < danger.sum() < len(danger)  # the rows hold both kinds
+    obs = _observations(rows)
+
+    def stepped(fit: bool) -> dict[str, torch.Tensor]:
+        model = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
+        model.policy.load_state_dict(start.policy.state_dict())
+        optimizer = torch.optim.SGD(model.policy.parameters(), lr=0.5)
+        if fit:
+            fit_rows(
+                model.policy,
+                optimizer,
+                rows,
+                3,
+                1,
+                len(rows["labels"]),
+                soft_labels=0.05,
+                value_coef=0.0,
+                danger_weight=4.0,
+            )
+        else:
+            log_probs, _, _ = imitation_module._imitation_terms(model.policy, obs)
+            per_row = -(torch.as_tensor(rows["targets"]) * log_probs).sum(-1)
+            weights = torch.where(torch.as_tensor(danger), 4.0, 1.0)
+            optimizer.zero_grad()
+            ((weights * per_row).sum() / weights.sum()).backward()
+            optimizer.step()
+        return {k: v.clone() for k, v in model.policy.state_dict().items()}
+
+    by_hand, fitted = stepped(False), stepped(True)
+    for name, value in by_hand.items():
+        torch.testing.assert_close(fitted[name], value, msg=name)
+    assert not torch.equal(
+        by_hand["action_net.weight"], start.policy.state_dict()["action_net.weight"]
+    )
+    with pytest.raises(ConfigError, match="danger_weight=0 would drop the danger rows"):
+        imitation_settings({"expert": "planner", "danger_weight": 0})
+    with pytest.raises(ConfigError, match="danger_weight=3 needs an expert with action costs"):
+        imitation_settings({"danger_weight": 3})
+    with pytest.raises(ConfigError, match="imitation.danger_weight=-1"):
+        imitation_settings({"expert": "planner", "danger_weight": -1})
+    assert imitation_settings({})["danger_weight"] == 1.0
+
+
 def test_weight_decay_shrinks_the_weights():
     """Same data, same start: AdamW's decay leaves smaller weights than plain Adam, and a zero
     decay is plain Adam (the same weights as the default)."""

@@ -2,6 +2,7 @@
 in the policies, and its errors."""
 
 import copy
+import inspect
 import itertools
 
 import numpy as np
@@ -325,6 +326,40 @@ def test_shielded_expert_takes_its_cheapest_action_within_the_mask(name):
         one = {key: value[0] for key, value in batch.items()}
         assert shielded.predict(one)[0] == actions[0]
     assert overruled > 0  # the crowded states do make the mask overrule the expert
+
+
+def test_dagger_shielded_planner_masks_its_own_costs_and_cost_sets():
+    """``imitation.expert: planner-shielded`` takes the planner's own ``expert_kwargs`` and masks
+    its action costs and, with ``average_orders``, each of its cost sets."""
+    from sb3_mafcoa.config import ConfigError
+    from sb3_mafcoa.imitation import dagger_experts, imitation_settings, make_dagger_expert
+
+    states = _crowded_states(6, seed=0)
+    config = states[0][0].config
+    space = states[0][0].observation_space(states[0][0].possible_agents[0])
+    shielded = make_dagger_expert(
+        "planner-shielded", config, agent_margin=0.14, horizon=4, average_orders=True
+    )
+    planner = make_expert("planner", config, agent_margin=0.14, horizon=4, average_orders=True)
+    removed = 0
+    for _, batch in states:
+        keep = safe_actions(_prepared(batch, space), config.n_agents).numpy()
+        expected = np.where(
+            keep, np.minimum(planner.action_costs(batch), np.finfo(float).max), np.inf
+        )
+        np.testing.assert_array_equal(shielded.action_costs(batch), expected)
+        sets = shielded.target_costs(batch)
+        assert sets.shape[0] == 2 and np.isinf(sets[:, ~keep]).all()
+        np.testing.assert_array_equal(sets[0], expected)
+        removed += int((~keep).sum())
+    assert removed > 0
+    assert "agent_margin" in str(inspect.signature(dagger_experts()["planner-shielded"]))
+    with pytest.raises(
+        ConfigError, match="'agent_marign' is not an argument of the planner-shielded"
+    ):
+        imitation_settings({"expert": "planner-shielded", "expert_kwargs": {"agent_marign": 0.1}})
+    with pytest.raises(ConfigError, match="soft_labels=0.1 needs an expert with action costs"):
+        imitation_settings({"expert": "classical-shielded", "soft_labels": 0.1})
 
 
 class _NoWayOut(LeastCostExpert):
