@@ -522,9 +522,10 @@ def dagger_warm_start(
         the reported rollout success is the other teams', the new rows' scores cover all teams.
     :param danger_weight: weight of the danger rows in each fit, the rows where some action's
         clipped regret is at :data:`REGRET_CAP` (a collision the planner predicts, or an action a
-        checkpoint expert's mask removes), against 1 for the others (:func:`fit_rows`). These
-        rows are a few percent of the data and carry the failures (docs/experiments.md, P12);
-        1 (the default) weighs every row alike. Needs an expert with action costs.
+        checkpoint expert's mask removes), against 1 for the others (:func:`fit_rows`): the
+        states where some choice is costly, which carry the failures (docs/experiments.md, P12;
+        a third of the rows at 12 obstacles in P19). 1 (the default) weighs every row alike.
+        Needs an expert with action costs.
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
     :param on_round_end: called with the :class:`DaggerState` after each round, e.g. to
