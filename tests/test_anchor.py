@@ -135,3 +135,35 @@ def test_training_with_an_anchor_logs_it_saves_no_copy_and_resumes_it_from_init_
             torch.testing.assert_close(state[name], value, msg=name)
     last = PPO.load(run / "checkpoints" / "last.zip", device="cpu").policy.state_dict()
     assert not torch.equal(last["action_net.weight"], expected["action_net.weight"])
+
+
+def test_after_a_warm_start_the_anchor_is_its_policy_also_on_resume(tmp_path, monkeypatch):
+    """With ``imitation``, the anchor is the warm start's end (``imitation.zip``), and
+    ``--resume`` builds it from there again, not from PPO's ``last.zip``."""
+    anchors = []
+    original_set_anchor = SafetyMaskMixin.set_anchor
+
+    def recording_set_anchor(self, anchor, coef):
+        anchors.append({k: v.clone() for k, v in anchor.state_dict().items()})
+        original_set_anchor(self, anchor, coef)
+
+    monkeypatch.setattr(SafetyMaskMixin, "set_anchor", recording_set_anchor)
+    config = load_config(
+        "mafcoa",
+        "formation-3",
+        overrides=[
+            *TINY,
+            "imitation={iterations: 1, steps_per_iteration: 20, epochs: 1}",
+            "anchor_kl_coef=0.5",
+        ],
+    )
+    run = train(config, log_root=tmp_path, progress_bar=False, verbose=False)
+    config.n_timesteps = 1800
+    train(config, run_dir=run, resume=True, progress_bar=False, verbose=False)
+    warm = PPO.load(run / "imitation.zip", device="cpu").policy.state_dict()
+    assert len(anchors) == 2
+    for state in anchors:
+        for name, value in warm.items():
+            torch.testing.assert_close(state[name], value, msg=name)
+    last = PPO.load(run / "checkpoints" / "last.zip", device="cpu").policy.state_dict()
+    assert not torch.equal(last["action_net.weight"], warm["action_net.weight"])
