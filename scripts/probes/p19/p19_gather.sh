@@ -26,6 +26,6 @@ add_rounds teacher6_lr1e-4_s8 6 1 2 3
 add_rounds teacher6_lr1e-4_s9 6 1 2
 add_rounds teacher6_lr1e-4_danger10_s8 6 1 2
 add_rounds rounds_planner_s8 6 1 2
-add_rounds rounds_planner-shielded_s8 6 1 2
+add_rounds rounds_planner-shielded_s8 6 1 2 3
 .venv/bin/python scripts/probes/p18/gather_probes.py docs/results/p19_probe_seeds.jsonl "${rows[@]}"
 cat $L/probes/p19_temperature_6.log $L/probes/p19_temperature_3.log | grep '^{' > docs/results/p19_temperature.jsonl
