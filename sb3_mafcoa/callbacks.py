@@ -104,14 +104,14 @@ class IndicatorCallback(BaseCallback):
         entropy_loss = self.logger.name_to_value.get("train/entropy_loss")
         if entropy_loss is not None:
             self.logger.record("train/policy_entropy", -float(entropy_loss))
-        pop_mask_loss = getattr(self.model.policy, "pop_mask_loss", None)
-        mask_loss = pop_mask_loss() if pop_mask_loss is not None else None
-        if mask_loss is not None:
-            self.logger.record("train/mask_loss", mask_loss)
-        pop_anchor_kl = getattr(self.model.policy, "pop_anchor_kl", None)
-        anchor_kl = pop_anchor_kl() if pop_anchor_kl is not None else None
-        if anchor_kl is not None:
-            self.logger.record("train/anchor_kl", anchor_kl)
+        for method, key in (
+            ("pop_mask_loss", "train/mask_loss"),
+            ("pop_anchor_kl", "train/anchor_kl"),
+        ):
+            pop = getattr(self.model.policy, method, None)
+            value = pop() if pop is not None else None
+            if value is not None:
+                self.logger.record(key, value)
 
 
 class CriticWarmupCallback(BaseCallback):

@@ -20,6 +20,7 @@ logged (``imitation/agent_steps``) and written to ``imitation.json`` by the trai
 
 from __future__ import annotations
 
+import functools
 import inspect
 import time
 from collections.abc import Callable
@@ -70,12 +71,14 @@ NON_OBSERVATION_KEYS = ("labels", "targets", "regrets", "rewards", "dones", "ret
 DEFAULT_EXPERT = "classical"
 
 
+@functools.cache
 def dagger_experts() -> dict[str, type]:
     """The experts DAgger can imitate, by ``imitation.expert`` name: the hand-written ones of
     :data:`envs.experts.EXPERTS`, each again behind the safety mask (``planner-shielded``, with
     the expert's own ``expert_kwargs``; :func:`~sb3_mafcoa.safety.shielded_expert_class`), and
     ``checkpoint``, a trained checkpoint
-    (:class:`~sb3_mafcoa.checkpoint_expert.CheckpointExpert`, ``expert_kwargs: {path: <zip>}``)."""
+    (:class:`~sb3_mafcoa.checkpoint_expert.CheckpointExpert`, ``expert_kwargs: {path: <zip>}``).
+    Built once (the shielded classes are made at the first call); do not modify the mapping."""
     from envs.experts import EXPERTS
     from sb3_mafcoa.checkpoint_expert import CheckpointExpert
     from sb3_mafcoa.safety import SHIELDED_SUFFIX, shielded_expert_class

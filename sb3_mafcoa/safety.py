@@ -288,6 +288,25 @@ def anchor_kl(anchor_logits: Tensor, logits: Tensor) -> Tensor:
     return (anchor_log_p.exp() * (anchor_log_p - log_p)).sum(dim=-1).mean()
 
 
+class _TermMean:
+    """The running mean of a loss term's values since the last :meth:`pop` (for the logger)."""
+
+    def __init__(self) -> None:
+        self.total, self.count = 0.0, 0
+
+    def add(self, term: Tensor) -> None:
+        self.total += float(term.detach())
+        self.count += 1
+
+    def pop(self) -> float | None:
+        """The mean since the last call (``None`` if nothing was added), then a fresh start."""
+        if self.count == 0:
+            return None
+        mean = self.total / self.count
+        self.total, self.count = 0.0, 0
+        return mean
+
+
 class _AddLoss(torch.autograd.Function):
     """``forward(x, extra)`` is ``x``; ``backward`` passes ``x``'s gradient through and gives
     ``extra`` (a scalar) the gradient 1, as if ``extra`` had been added to the loss."""
@@ -330,12 +349,12 @@ class SafetyMaskMixin(ActorCriticPolicy):
         self.mask_loss_coef = validate_mask_loss_coef(mask_loss_coef, self.safety_mask)
         #: whether the mask removes actions (``safety_mask`` set, ``acts`` true)
         self.mask_acts = self.safety_mask is not None and self.safety_mask["acts"]
-        #: sum and count of the term's values since :meth:`pop_mask_loss` (for the logger)
-        self._mask_loss_sum, self._mask_loss_count = 0.0, 0
+        #: the mask term's values since :meth:`pop_mask_loss` (for the logger)
+        self._mask_loss = _TermMean()
         #: ``(frozen policy, coef)`` from :meth:`set_anchor`, or ``None``. In a tuple, so that the
         #: copy is no submodule: it stays out of the state dict and of the checkpoints.
         self._anchor: tuple[ActorCriticPolicy, float] | None = None
-        self._anchor_kl_sum, self._anchor_kl_count = 0.0, 0
+        self._anchor_kl = _TermMean()
         super().__init__(*args, **kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -402,16 +421,14 @@ class SafetyMaskMixin(ActorCriticPolicy):
         if self.mask_loss_coef > 0:
             assert keep is not None  # validate_mask_loss_coef: the term needs a mask
             term = unsafe_mass_loss(logits, keep)
-            self._mask_loss_sum += float(term.detach())
-            self._mask_loss_count += 1
+            self._mask_loss.add(term)
             log_prob = _AddLoss.apply(log_prob, self.mask_loss_coef * term)
         if self._anchor is not None:
             anchor, coef = self._anchor
             with torch.no_grad():
                 anchor_logits = anchor.action_net(anchor.actor_latent(obs))
             term = anchor_kl(anchor_logits, logits)
-            self._anchor_kl_sum += float(term.detach())
-            self._anchor_kl_count += 1
+            self._anchor_kl.add(term)
             log_prob = _AddLoss.apply(log_prob, coef * term)
         return self.value_net(latent_vf), log_prob, distribution.entropy()
 
@@ -437,19 +454,11 @@ class SafetyMaskMixin(ActorCriticPolicy):
     def pop_anchor_kl(self) -> float | None:
         """The mean anchor term (before its coef) over the updates since the last call (``None``
         if none ran)."""
-        if self._anchor_kl_count == 0:
-            return None
-        mean = self._anchor_kl_sum / self._anchor_kl_count
-        self._anchor_kl_sum, self._anchor_kl_count = 0.0, 0
-        return mean
+        return self._anchor_kl.pop()
 
     def pop_mask_loss(self) -> float | None:
         """The mean mask term over the updates since the last call (``None`` if none ran)."""
-        if self._mask_loss_count == 0:
-            return None
-        mean = self._mask_loss_sum / self._mask_loss_count
-        self._mask_loss_sum, self._mask_loss_count = 0.0, 0
-        return mean
+        return self._mask_loss.pop()
 
     def _latents(self, obs: PyTorchObs) -> tuple[Tensor, Tensor]:
         features = self.extract_features(obs)

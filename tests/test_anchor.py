@@ -94,8 +94,22 @@ def test_anchor_kl_coef_is_validated(override, needle):
         load_config("mafcoa", "obstacles-3", overrides=["imitation=null", override])
 
 
+@pytest.fixture
+def anchors(monkeypatch) -> list[dict[str, torch.Tensor]]:
+    """The weights of every anchor that ``set_anchor`` receives from now on, in order."""
+    recorded: list[dict[str, torch.Tensor]] = []
+    original_set_anchor = SafetyMaskMixin.set_anchor
+
+    def recording_set_anchor(self, anchor, coef):
+        recorded.append({k: v.clone() for k, v in anchor.state_dict().items()})
+        original_set_anchor(self, anchor, coef)
+
+    monkeypatch.setattr(SafetyMaskMixin, "set_anchor", recording_set_anchor)
+    return recorded
+
+
 def test_training_with_an_anchor_logs_it_saves_no_copy_and_resumes_it_from_init_from(
-    tmp_path, monkeypatch
+    tmp_path, anchors
 ):
     """The anchor is ``init_from``'s policy, at the start and again after ``--resume`` (it is
     not in the checkpoints, which hold the same weights as an unanchored run's)."""
@@ -107,14 +121,6 @@ def test_training_with_an_anchor_logs_it_saves_no_copy_and_resumes_it_from_init_
         verbose=False,
     )
     start_zip = start / "obstacles-3.zip"
-    anchors = []
-    original_set_anchor = SafetyMaskMixin.set_anchor
-
-    def recording_set_anchor(self, anchor, coef):
-        anchors.append({k: v.clone() for k, v in anchor.state_dict().items()})
-        original_set_anchor(self, anchor, coef)
-
-    monkeypatch.setattr(SafetyMaskMixin, "set_anchor", recording_set_anchor)
     anchored = load_config(
         "mafcoa", "obstacles-3", overrides=[*tiny, f"init_from={start_zip}", "anchor_kl_coef=1.0"]
     )
@@ -137,17 +143,9 @@ def test_training_with_an_anchor_logs_it_saves_no_copy_and_resumes_it_from_init_
     assert not torch.equal(last["action_net.weight"], expected["action_net.weight"])
 
 
-def test_after_a_warm_start_the_anchor_is_its_policy_also_on_resume(tmp_path, monkeypatch):
+def test_after_a_warm_start_the_anchor_is_its_policy_also_on_resume(tmp_path, anchors):
     """With ``imitation``, the anchor is the warm start's end (``imitation.zip``), and
     ``--resume`` builds it from there again, not from PPO's ``last.zip``."""
-    anchors = []
-    original_set_anchor = SafetyMaskMixin.set_anchor
-
-    def recording_set_anchor(self, anchor, coef):
-        anchors.append({k: v.clone() for k, v in anchor.state_dict().items()})
-        original_set_anchor(self, anchor, coef)
-
-    monkeypatch.setattr(SafetyMaskMixin, "set_anchor", recording_set_anchor)
     config = load_config(
         "mafcoa",
         "formation-3",

@@ -9,16 +9,9 @@
 set -e
 cd "$(dirname "$0")/../../.."
 N=${1:?agents}; NAME=${2:?name}; STEPS=${3:?timesteps}; SEED=${4:?seed}; shift 4
-case $N in
-  3|6) ;;
-  *) echo "N must be 3 or 6, not $N" >&2; exit 2 ;;
-esac
-for arg in "$@"; do
-  case $arg in
-    --set|*=*) ;;
-    *) echo "after SEED only --set key=value pairs, not $arg" >&2; exit 2 ;;
-  esac
-done
+source scripts/probes/probe_args.sh
+check_agents "$N"
+check_sets "$@"
 ROOT=logs/exp_p18h_${NAME}_s$SEED; LOG=logs/probes/p18h_${NAME}_s$SEED.log; RUN=$ROOT/mafcoa/obstacles-${N}_1
 mkdir -p logs/probes
 extra=(); [ -d $RUN ] && extra=(--resume --run-dir $RUN)
