@@ -57,6 +57,7 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "learner_actions": "sampled",
     "expert_share": 0.0,
     "danger_weight": 1.0,
+    "miss_weight": 1.0,
 }
 #: how the learner acts in the rounds that follow it (``imitation.learner_actions``)
 LEARNER_ACTIONS = ("sampled", "argmax")
@@ -127,6 +128,7 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
         "regret_weight",
         "weight_decay",
         "danger_weight",
+        "miss_weight",
     ):
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
@@ -150,12 +152,18 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
             f"imitation.final_learning_rate={final!r}: must be a number > 0, or null to keep "
             "learning_rate in every round"
         )
-    if merged["danger_weight"] == 0:
-        raise ConfigError(
-            "imitation.danger_weight=0 would drop the danger rows from the fit; it must be > 0 "
-            "(1: no weighting)"
-        )
-    for key, inactive in (("soft_labels", 0), ("regret_weight", 0), ("danger_weight", 1)):
+    for key, rows in (("danger_weight", "danger rows"), ("miss_weight", "missed rows")):
+        if merged[key] == 0:
+            raise ConfigError(
+                f"imitation.{key}=0 would drop the {rows} from the fit; it must be > 0 "
+                "(1: no weighting)"
+            )
+    for key, inactive in (
+        ("soft_labels", 0),
+        ("regret_weight", 0),
+        ("danger_weight", 1),
+        ("miss_weight", 1),
+    ):
         if merged[key] != inactive and not hasattr(EXPERTS[merged["expert"]], "action_costs"):
             with_costs = [name for name, cls in EXPERTS.items() if hasattr(cls, "action_costs")]
             raise ConfigError(
@@ -391,6 +399,19 @@ def fresh_scores(
     return scores
 
 
+def _row_weights(
+    regrets: torch.Tensor, predicted: torch.Tensor, danger_weight: float, miss_weight: float
+) -> torch.Tensor:
+    """Per-row loss weights: ``danger_weight`` where some action's regret is at the cap, times
+    ``miss_weight`` where the ``predicted`` action's is, 1 elsewhere."""
+    capped = regrets >= REGRET_CAP
+    missed = capped.gather(1, predicted.long()[:, None]).squeeze(1)
+    ones = torch.ones_like(regrets[:, 0])
+    return torch.where(capped.any(dim=-1), danger_weight * ones, ones) * torch.where(
+        missed, miss_weight * ones, ones
+    )
+
+
 def fit_rows(
     policy: ActorCriticPolicy,
     optimizer: torch.optim.Optimizer,
@@ -403,6 +424,7 @@ def fit_rows(
     value_coef: float = 0.5,
     augment_symmetries: bool = False,
     danger_weight: float = 1.0,
+    miss_weight: float = 1.0,
 ) -> tuple[float, float]:
     """Fit ``policy`` to stored rows with the DAgger loss (one DAgger round's fit).
 
@@ -420,6 +442,9 @@ def fit_rows(
     :param augment_symmetries: show each team through a random one of the arena's symmetries.
     :param danger_weight: weight of the danger rows (some action's regret at the cap, in
         ``regrets``) in the imitation loss, the other rows weighing 1 (a weighted mean).
+    :param miss_weight: weight of the missed rows, where the policy's own most likely action
+        (in this minibatch's forward pass) has its regret at the cap; they are danger rows
+        too, so they weigh ``danger_weight * miss_weight``.
     :return: the mean loss and the accuracy of the policy's modes, over all minibatches.
     """
     per_batch = max(1, batch_size // n)
@@ -445,15 +470,14 @@ def fit_rows(
                 per_row = -log_probs.gather(1, labels[:, None]).squeeze(1)
             if regret_weight > 0:
                 expected_regret = (log_probs.exp() * tensors["regrets"]).sum(dim=-1)
-            if danger_weight == 1:  # the plain means (the same floating-point sums as before)
+            if danger_weight == 1 and miss_weight == 1:  # plain means (the same sums as before)
                 imitation_loss = per_row.mean()
                 if regret_weight > 0:
                     imitation_loss = imitation_loss + regret_weight * expected_regret.mean()
             else:
                 if regret_weight > 0:
                     per_row = per_row + regret_weight * expected_regret
-                danger = (tensors["regrets"] >= REGRET_CAP).any(dim=-1)
-                weights = 1.0 + (danger_weight - 1.0) * danger.float()
+                weights = _row_weights(tensors["regrets"], predicted, danger_weight, miss_weight)
                 imitation_loss = (weights * per_row).sum() / weights.sum()
             value_loss = torch.nn.functional.mse_loss(values, tensors["returns"])
             loss = imitation_loss + value_coef * value_loss
@@ -484,6 +508,7 @@ def dagger_warm_start(
     learner_actions: str = "sampled",
     expert_share: float = 0.0,
     danger_weight: float = 1.0,
+    miss_weight: float = 1.0,
     verbose: bool = True,
     logger: Any = None,
     on_round_end: Callable[[DaggerState], None] | None = None,
@@ -528,6 +553,11 @@ def dagger_warm_start(
         checkpoint expert's mask removes), against 1 for the others (:func:`fit_rows`): the
         states where some choice is costly, which carry the failures (docs/experiments.md, P12;
         a third of the rows at 12 obstacles in P19). 1 (the default) weighs every row alike.
+        Needs an expert with action costs.
+    :param miss_weight: weight of the missed rows in each fit, the rows where the policy's own
+        most likely action (as it is at that minibatch) has its clipped regret at the cap: the
+        choices that fail, 0.3-1.8% of the rows in P19, against ``danger_weight``'s third. Their
+        weight is ``danger_weight * miss_weight``. 1 (the default) adds no weight.
         Needs an expert with action costs.
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
@@ -596,7 +626,7 @@ def dagger_warm_start(
             steps_per_iteration,
             True if it == 0 else mixed,
             soft_labels,
-            regret_weight > 0 or danger_weight != 1,
+            regret_weight > 0 or danger_weight != 1 or miss_weight != 1,
             deterministic=learner_actions == "argmax",
         )
         agent_steps += steps_per_iteration * rows
@@ -620,6 +650,7 @@ def dagger_warm_start(
             value_coef=value_coef,
             augment_symmetries=augment_symmetries,
             danger_weight=danger_weight,
+            miss_weight=miss_weight,
         )
         record = {
             "iteration": it,

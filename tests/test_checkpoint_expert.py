@@ -111,6 +111,7 @@ def test_a_warm_start_taught_by_a_checkpoint_moves_towards_its_distribution(tmp_
             "n_timesteps=0",
             "n_envs=2",
             "eval_freq=0",
+            "ppo.batch_size=256",  # a factor of the unused PPO buffer (128 x 6): no SB3 warning
             "final_eval_episodes=1",
             "policy_kwargs={features_extractor_kwargs: {embed_dim: 16, gat_heads: 2, gat_head_dim: 8,"
             " lstm_dim: 16, action_lstm_dim: 8}}",

@@ -227,9 +227,11 @@ def test_regret_weight_lowers_the_expected_regret():
     assert expected_regret_after(50.0) < 0.8 * expected_regret_after(0.0)
 
 
-def test_danger_weight_is_a_weighted_mean_over_the_danger_rows():
-    """One full-batch SGD step of ``fit_rows`` with ``danger_weight`` equals a step on the
-    imitation loss weighted by hand (danger rows: some action's regret at the cap)."""
+@pytest.mark.parametrize("danger_weight, miss_weight", [(4.0, 1.0), (1.0, 6.0), (4.0, 6.0)])
+def test_danger_and_miss_weights_are_a_weighted_mean(danger_weight: float, miss_weight: float):
+    """One full-batch SGD step of ``fit_rows`` with ``danger_weight`` and ``miss_weight`` equals
+    a step on the imitation loss weighted by hand (danger rows: some action's regret at the cap;
+    missed rows: the policy's most likely action's regret at the cap)."""
     planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
     start = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
     rows = _planner_held_out(start, planner, 40, soft_labels=0.05, regrets=True)
@@ -237,6 +239,10 @@ def test_danger_weight_is_a_weighted_mean_over_the_danger_rows():
     danger = (rows["regrets"] >= REGRET_CAP).any(-1)
     assert 0 < danger.sum() < len(danger)  # the rows hold both kinds
     obs = _observations(rows)
+    with torch.no_grad():
+        modes = imitation_module._imitation_terms(start.policy, obs)[2].numpy()
+    missed = rows["regrets"][np.arange(len(modes)), modes] >= REGRET_CAP
+    assert 0 < missed.sum() < danger.sum()  # some danger rows are missed, not all
 
     def stepped(fit: bool) -> dict[str, torch.Tensor]:
         model = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
@@ -252,12 +258,15 @@ def test_danger_weight_is_a_weighted_mean_over_the_danger_rows():
                 len(rows["labels"]),
                 soft_labels=0.05,
                 value_coef=0.0,
-                danger_weight=4.0,
+                danger_weight=danger_weight,
+                miss_weight=miss_weight,
             )
         else:
             log_probs, _, _ = imitation_module._imitation_terms(model.policy, obs)
             per_row = -(torch.as_tensor(rows["targets"]) * log_probs).sum(-1)
-            weights = torch.where(torch.as_tensor(danger), 4.0, 1.0)
+            weights = torch.where(torch.as_tensor(danger), danger_weight, 1.0) * torch.where(
+                torch.as_tensor(missed), miss_weight, 1.0
+            )
             optimizer.zero_grad()
             ((weights * per_row).sum() / weights.sum()).backward()
             optimizer.step()
@@ -269,6 +278,14 @@ def test_danger_weight_is_a_weighted_mean_over_the_danger_rows():
     assert not torch.equal(
         by_hand["action_net.weight"], start.policy.state_dict()["action_net.weight"]
     )
+
+
+def test_danger_and_miss_weights_are_checked():
+    with pytest.raises(ConfigError, match="miss_weight=0 would drop the missed rows"):
+        imitation_settings({"expert": "planner", "miss_weight": 0})
+    with pytest.raises(ConfigError, match="miss_weight=2 needs an expert with action costs"):
+        imitation_settings({"miss_weight": 2})
+    assert imitation_settings({})["miss_weight"] == 1.0
     with pytest.raises(ConfigError, match="danger_weight=0 would drop the danger rows"):
         imitation_settings({"expert": "planner", "danger_weight": 0})
     with pytest.raises(ConfigError, match="danger_weight=3 needs an expert with action costs"):
