@@ -36,8 +36,9 @@ Reward of agent i per step: ``-mean_j clip(d_j, 0, 2) - individual_coef * d_i
 Success: no collision so far, the centre has reached T and every d_i < ``success_tol``. The
 episode then terminates; otherwise it is truncated after ``max_steps``. (With the training option
 ``bonus_requires_clean=False`` the bonus and the end come at "formed at T" after a collision too;
-``success`` is unchanged.) The last step's info of
-every agent carries ``success``, ``min_distance``, ``steps_to_form``, ``collisions_obstacle``,
+``success`` is unchanged.) Every step's info of an agent carries ``hit_obstacle`` and
+``hit_agent``, its collisions in that step (the obstacles or teammates it overlaps). The last step's info of
+every agent also carries ``success``, ``min_distance``, ``steps_to_form``, ``collisions_obstacle``,
 ``collisions_agent`` (its own counts) and ``episode_steps``.
 
 Arguments: every field of :class:`envs.formation.config.FormationConfig` (``n_agents``,

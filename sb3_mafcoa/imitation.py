@@ -58,6 +58,8 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "expert_share": 0.0,
     "danger_weight": 1.0,
     "miss_weight": 1.0,
+    "collision_weight": 1.0,
+    "collision_window": 6,
 }
 #: how the learner acts in the rounds that follow it (``imitation.learner_actions``)
 LEARNER_ACTIONS = ("sampled", "argmax")
@@ -66,7 +68,15 @@ LEARNER_ACTIONS = ("sampled", "argmax")
 #: cross-entropy, and it still dwarfs the near-ties (median 0.03, docs/experiments.md E24)
 REGRET_CAP = 1.0
 #: keys of the stored rows that are targets or bookkeeping, not observation
-NON_OBSERVATION_KEYS = ("labels", "targets", "regrets", "rewards", "dones", "returns")
+NON_OBSERVATION_KEYS = (
+    "labels",
+    "targets",
+    "regrets",
+    "rewards",
+    "dones",
+    "returns",
+    "before_collision",
+)
 #: the expert imitated, a name of :data:`envs.experts.EXPERTS` (not an argument of
 #: :func:`dagger_warm_start`, which takes the expert object)
 DEFAULT_EXPERT = "classical"
@@ -113,7 +123,7 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
             f"imitation.expert={merged['expert']!r}: unknown expert; known: {', '.join(EXPERTS)}"
         )
     _check_expert_kwargs(merged["expert"], merged["expert_kwargs"], EXPERTS)
-    for key in ("iterations", "steps_per_iteration", "epochs", "batch_size"):
+    for key in ("iterations", "steps_per_iteration", "epochs", "batch_size", "collision_window"):
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ConfigError(f"imitation.{key}={value!r}: must be an integer >= 1")
@@ -129,6 +139,7 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
         "weight_decay",
         "danger_weight",
         "miss_weight",
+        "collision_weight",
     ):
         value = merged[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
@@ -152,7 +163,11 @@ def imitation_settings(settings: dict[str, Any]) -> dict[str, Any]:
             f"imitation.final_learning_rate={final!r}: must be a number > 0, or null to keep "
             "learning_rate in every round"
         )
-    for key, rows in (("danger_weight", "danger rows"), ("miss_weight", "missed rows")):
+    for key, rows in (
+        ("danger_weight", "danger rows"),
+        ("miss_weight", "missed rows"),
+        ("collision_weight", "rows before a collision"),
+    ):
         if merged[key] == 0:
             raise ConfigError(
                 f"imitation.{key}=0 would drop the {rows} from the fit; it must be > 0 "
@@ -270,6 +285,7 @@ def _rollout(
     soft_labels: float = 0.0,
     regrets: bool = False,
     deterministic: bool = False,
+    collision_window: int = 0,
 ) -> tuple[dict, dict[str, np.ndarray], list[dict]]:
     """``steps`` vec-env steps; returns the next observation, the data (leading dims
     ``(steps, rows)``) and the info dicts of the episodes the learner played.
@@ -278,12 +294,14 @@ def _rollout(
     sample); a round that follows the expert on every row reports its episodes. With
     ``soft_labels`` > 0 the data also holds ``targets``, the softmax of the expert's negated
     action costs; with ``regrets``, ``regrets``, their clipped excess over the best action
-    (:func:`clipped_regrets`).
+    (:func:`clipped_regrets`); with ``collision_window`` > 0, ``before_collision``
+    (:func:`collision_windows` of the rows' collisions, read from the step infos).
     An expert with ``target_costs`` (several cost sets) gets both averaged over the sets, and the
     label is the mean target's argmax; a round that follows the expert takes its own action."""
     keys = list(obs)
     extra = (["targets"] if soft_labels > 0 else []) + (["regrets"] if regrets else [])
     stored: dict[str, list] = {k: [] for k in [*keys, "labels", *extra, "rewards", "dones"]}
+    hits = []
     episodes = []
     experts = np.broadcast_to(np.asarray(follow_expert, dtype=bool), (env.num_envs,))
     expert_round = bool(experts.all())
@@ -320,12 +338,47 @@ def _rollout(
         obs, rewards, dones, infos = env.step(actions)
         stored["rewards"].append(np.asarray(rewards, dtype=np.float32))
         stored["dones"].append(np.asarray(dones, dtype=np.float32))
+        if collision_window > 0:
+            hits.append(_step_hits(infos))
         episodes.extend(
             i
             for row, (i, d) in enumerate(zip(infos, dones))
             if d and "success" in i and reported[row]
         )
-    return obs, {k: np.stack(v) for k, v in stored.items()}, episodes
+    data = {k: np.stack(v) for k, v in stored.items()}
+    if collision_window > 0:
+        data["before_collision"] = collision_windows(
+            np.stack(hits), data["dones"] > 0, collision_window
+        ).astype(np.float32)
+    return obs, data, episodes
+
+
+def _step_hits(infos: list[dict]) -> np.ndarray:
+    """Per row, whether its agent collided in this step (the formation env's step infos)."""
+    try:
+        return np.array([i["hit_obstacle"] + i["hit_agent"] > 0 for i in infos])
+    except KeyError as missing:
+        raise ValueError(
+            f"imitation.collision_weight needs step infos with 'hit_obstacle' and 'hit_agent' "
+            f"(envs.formation_v0); this env's infos lack {missing}"
+        ) from None
+
+
+def collision_windows(hits: np.ndarray, dones: np.ndarray, window: int) -> np.ndarray:
+    """Rows in the ``window`` steps up to and including a step in which their agent collided.
+
+    :param hits: ``(steps, rows)`` bool, the row's agent collided in that step's transition.
+    :param dones: ``(steps, rows)`` bool, that step's transition ended the row's episode; a
+        window does not reach back into an earlier episode.
+    :param window: steps per window (1: the colliding step only).
+    :return: ``(steps, rows)`` bool.
+    """
+    marked = hits.copy()
+    same_episode = np.ones_like(hits)  # step t and step t + j are in one episode
+    for j in range(1, min(window, len(hits))):
+        same_episode = same_episode[:-1] & ~dones[j - 1 : j - 1 + len(same_episode) - 1]
+        marked[:-j] |= same_episode & hits[j:]
+    return marked
 
 
 @dataclass
@@ -400,16 +453,24 @@ def fresh_scores(
 
 
 def _row_weights(
-    regrets: torch.Tensor, predicted: torch.Tensor, danger_weight: float, miss_weight: float
+    tensors: dict[str, torch.Tensor],
+    predicted: torch.Tensor,
+    danger_weight: float,
+    miss_weight: float,
+    collision_weight: float,
 ) -> torch.Tensor:
     """Per-row loss weights: ``danger_weight`` where some action's regret is at the cap, times
-    ``miss_weight`` where the ``predicted`` action's is, 1 elsewhere."""
-    capped = regrets >= REGRET_CAP
-    missed = capped.gather(1, predicted.long()[:, None]).squeeze(1)
-    ones = torch.ones_like(regrets[:, 0])
-    return torch.where(capped.any(dim=-1), danger_weight * ones, ones) * torch.where(
-        missed, miss_weight * ones, ones
-    )
+    ``miss_weight`` where the ``predicted`` action's is, times ``collision_weight`` on the rows
+    ``before_collision``; 1 elsewhere."""
+    weights = torch.ones(len(predicted), device=predicted.device)
+    if danger_weight != 1 or miss_weight != 1:
+        capped = tensors["regrets"] >= REGRET_CAP
+        missed = capped.gather(1, predicted.long()[:, None]).squeeze(1)
+        weights = weights * torch.where(capped.any(dim=-1), danger_weight, 1.0)
+        weights = weights * torch.where(missed, miss_weight, 1.0)
+    if collision_weight != 1:
+        weights = weights * torch.where(tensors["before_collision"] > 0, collision_weight, 1.0)
+    return weights
 
 
 def fit_rows(
@@ -425,6 +486,7 @@ def fit_rows(
     augment_symmetries: bool = False,
     danger_weight: float = 1.0,
     miss_weight: float = 1.0,
+    collision_weight: float = 1.0,
 ) -> tuple[float, float]:
     """Fit ``policy`` to stored rows with the DAgger loss (one DAgger round's fit).
 
@@ -445,6 +507,8 @@ def fit_rows(
     :param miss_weight: weight of the missed rows, where the policy's own most likely action
         (in this minibatch's forward pass) has its regret at the cap; they are danger rows
         too, so they weigh ``danger_weight * miss_weight``.
+    :param collision_weight: a further factor on the rows flagged in ``before_collision``
+        (:func:`collision_windows`).
     :return: the mean loss and the accuracy of the policy's modes, over all minibatches.
     """
     per_batch = max(1, batch_size // n)
@@ -470,14 +534,17 @@ def fit_rows(
                 per_row = -log_probs.gather(1, labels[:, None]).squeeze(1)
             if regret_weight > 0:
                 expected_regret = (log_probs.exp() * tensors["regrets"]).sum(dim=-1)
-            if danger_weight == 1 and miss_weight == 1:  # plain means (the same sums as before)
+            if danger_weight == 1 and miss_weight == 1 and collision_weight == 1:
+                # plain means (the same sums as before the weights existed)
                 imitation_loss = per_row.mean()
                 if regret_weight > 0:
                     imitation_loss = imitation_loss + regret_weight * expected_regret.mean()
             else:
                 if regret_weight > 0:
                     per_row = per_row + regret_weight * expected_regret
-                weights = _row_weights(tensors["regrets"], predicted, danger_weight, miss_weight)
+                weights = _row_weights(
+                    tensors, predicted, danger_weight, miss_weight, collision_weight
+                )
                 imitation_loss = (weights * per_row).sum() / weights.sum()
             value_loss = torch.nn.functional.mse_loss(values, tensors["returns"])
             loss = imitation_loss + value_coef * value_loss
@@ -509,6 +576,8 @@ def dagger_warm_start(
     expert_share: float = 0.0,
     danger_weight: float = 1.0,
     miss_weight: float = 1.0,
+    collision_weight: float = 1.0,
+    collision_window: int = 6,
     verbose: bool = True,
     logger: Any = None,
     on_round_end: Callable[[DaggerState], None] | None = None,
@@ -559,6 +628,12 @@ def dagger_warm_start(
         choices that fail, 0.3-1.8% of the rows in P19, against ``danger_weight``'s third. Their
         weight is ``danger_weight * miss_weight``. 1 (the default) adds no weight.
         Needs an expert with action costs.
+    :param collision_weight: a further weight on the rows of an agent in the
+        ``collision_window`` steps up to and including each step in which it collided in the
+        rollout (:func:`collision_windows`; most of them the learner's): the choices that did
+        fail, where ``miss_weight``'s also counts the mask's harmless vetoes (P20). 1 (the
+        default) adds no weight; any expert; needs the formation env's step infos.
+    :param collision_window: steps per such window (6: the safety mask's lookahead).
     :param verbose: print one line per round.
     :param logger: an SB3 logger to record ``imitation/*`` per round (optional).
     :param on_round_end: called with the :class:`DaggerState` after each round, e.g. to
@@ -628,6 +703,7 @@ def dagger_warm_start(
             soft_labels,
             regret_weight > 0 or danger_weight != 1 or miss_weight != 1,
             deterministic=learner_actions == "argmax",
+            collision_window=collision_window if collision_weight != 1 else 0,
         )
         agent_steps += steps_per_iteration * rows
         fresh = fresh_scores(policy, data, n)
@@ -651,7 +727,10 @@ def dagger_warm_start(
             augment_symmetries=augment_symmetries,
             danger_weight=danger_weight,
             miss_weight=miss_weight,
+            collision_weight=collision_weight,
         )
+        if "before_collision" in data:
+            fresh["collision_rows"] = float(data["before_collision"].mean())
         record = {
             "iteration": it,
             "agent_steps": agent_steps,
@@ -713,4 +792,6 @@ def _fresh_text(fresh: dict[str, float]) -> str:
     text = f"accuracy {fresh['fresh_accuracy']:.3f}"
     if "fresh_regret" in fresh:
         text += f", regret {fresh['fresh_regret']:.3f}, capped {fresh['fresh_capped']:.3f}"
+    if "collision_rows" in fresh:
+        text += f"; {fresh['collision_rows']:.4f} before a collision"
     return text

@@ -132,9 +132,11 @@ def test_collisions_counted_and_spoil_success():
     env.reset(seed=0)
     env.pos = np.array([[0.0, 0.0], [0.09, 0.0], [0.8, 0.8]])  # agents 0, 1 overlap (< 0.1)
     _set_obstacles(env, [[0.8, 0.85]])  # overlaps agent 2
-    obs, rew, term, trunc, _ = env.step({a: 0 for a in env.agents})
+    obs, rew, term, trunc, info = env.step({a: 0 for a in env.agents})
     assert list(env.collisions_agent) == [1, 1, 0]
     assert list(env.collisions_obstacle) == [0, 0, 1]
+    assert [info[a]["hit_agent"] for a in env.agents] == [1, 1, 0]
+    assert [info[a]["hit_obstacle"] for a in env.agents] == [0, 0, 1]
     calm = make_env("obstacles-3", n_obstacles=1)
     calm.reset(seed=0)
     calm.pos = np.array([[0.0, 0.0], [0.5, 0.0], [-0.5, 0.0]])

@@ -27,6 +27,7 @@ from sb3_mafcoa.imitation import (
     REGRET_CAP,
     _rollout,
     clipped_regrets,
+    collision_windows,
     dagger_warm_start,
     discounted_returns,
     fit_rows,
@@ -227,15 +228,23 @@ def test_regret_weight_lowers_the_expected_regret():
     assert expected_regret_after(50.0) < 0.8 * expected_regret_after(0.0)
 
 
-@pytest.mark.parametrize("danger_weight, miss_weight", [(4.0, 1.0), (1.0, 6.0), (4.0, 6.0)])
-def test_danger_and_miss_weights_are_a_weighted_mean(danger_weight: float, miss_weight: float):
-    """One full-batch SGD step of ``fit_rows`` with ``danger_weight`` and ``miss_weight`` equals
-    a step on the imitation loss weighted by hand (danger rows: some action's regret at the cap;
-    missed rows: the policy's most likely action's regret at the cap)."""
+@pytest.mark.parametrize(
+    "danger_weight, miss_weight, collision_weight",
+    [(4.0, 1.0, 1.0), (1.0, 6.0, 1.0), (4.0, 6.0, 1.0), (1.0, 1.0, 5.0), (4.0, 6.0, 5.0)],
+)
+def test_row_weights_are_a_weighted_mean(
+    danger_weight: float, miss_weight: float, collision_weight: float
+):
+    """One full-batch SGD step of ``fit_rows`` with ``danger_weight``, ``miss_weight`` and
+    ``collision_weight`` equals a step on the imitation loss weighted by hand (danger rows: some
+    action's regret at the cap; missed rows: the policy's most likely action's regret at the cap;
+    collision rows: flagged in ``before_collision``, here every seventh row)."""
     planner = LatticePlanner(scenario_config("obstacles-3", n_obstacles=3), horizon=4)
     start = _small_model(make_vec_env("obstacles-3", n_envs=2, seed=0, n_obstacles=3))
     rows = _planner_held_out(start, planner, 40, soft_labels=0.05, regrets=True)
     rows["returns"] = np.zeros(len(rows["labels"]), dtype=np.float32)
+    before = np.arange(len(rows["labels"])) % 7 == 0
+    rows["before_collision"] = before.astype(np.float32)
     danger = (rows["regrets"] >= REGRET_CAP).any(-1)
     assert 0 < danger.sum() < len(danger)  # the rows hold both kinds
     obs = _observations(rows)
@@ -260,12 +269,15 @@ def test_danger_and_miss_weights_are_a_weighted_mean(danger_weight: float, miss_
                 value_coef=0.0,
                 danger_weight=danger_weight,
                 miss_weight=miss_weight,
+                collision_weight=collision_weight,
             )
         else:
             log_probs, _, _ = imitation_module._imitation_terms(model.policy, obs)
             per_row = -(torch.as_tensor(rows["targets"]) * log_probs).sum(-1)
-            weights = torch.where(torch.as_tensor(danger), danger_weight, 1.0) * torch.where(
-                torch.as_tensor(missed), miss_weight, 1.0
+            weights = (
+                torch.where(torch.as_tensor(danger), danger_weight, 1.0)
+                * torch.where(torch.as_tensor(missed), miss_weight, 1.0)
+                * torch.where(torch.as_tensor(before), collision_weight, 1.0)
             )
             optimizer.zero_grad()
             ((weights * per_row).sum() / weights.sum()).backward()
@@ -280,7 +292,7 @@ def test_danger_and_miss_weights_are_a_weighted_mean(danger_weight: float, miss_
     )
 
 
-def test_danger_and_miss_weights_are_checked():
+def test_row_weights_are_checked():
     with pytest.raises(ConfigError, match="miss_weight=0 would drop the missed rows"):
         imitation_settings({"expert": "planner", "miss_weight": 0})
     with pytest.raises(ConfigError, match="miss_weight=2 needs an expert with action costs"):
@@ -293,6 +305,54 @@ def test_danger_and_miss_weights_are_checked():
     with pytest.raises(ConfigError, match="imitation.danger_weight=-1"):
         imitation_settings({"expert": "planner", "danger_weight": -1})
     assert imitation_settings({})["danger_weight"] == 1.0
+    with pytest.raises(ConfigError, match="collision_weight=0 would drop the rows before a"):
+        imitation_settings({"collision_weight": 0})
+    with pytest.raises(ConfigError, match="imitation.collision_window=0: must be an integer"):
+        imitation_settings({"collision_weight": 3, "collision_window": 0})
+    # the flags come from the env, not from action costs: any expert
+    assert imitation_settings({"collision_weight": 3})["collision_weight"] == 3
+
+
+def test_collision_windows_reach_back_within_an_episode():
+    """A row is flagged in the ``window`` steps up to its collision, not across an episode end
+    (``dones[t]``: step t's transition ended the episode) and not in another row."""
+    hits = np.zeros((8, 2), dtype=bool)
+    dones = np.zeros((8, 2), dtype=bool)
+    hits[5, 0] = True  # row 0 collides in step 5
+    hits[1, 1] = hits[5, 1] = True  # row 1 in steps 1 and 5, its episode ending after step 3
+    dones[3, 1] = True
+    flagged = collision_windows(hits, dones, 3)
+    np.testing.assert_array_equal(np.flatnonzero(flagged[:, 0]), [3, 4, 5])
+    np.testing.assert_array_equal(np.flatnonzero(flagged[:, 1]), [0, 1, 4, 5])
+    np.testing.assert_array_equal(collision_windows(hits, dones, 1), hits)
+
+
+def test_rollout_flags_the_steps_before_each_collision():
+    """With ``collision_window`` the rollout reads each step's collisions from the env's infos
+    and flags the rows before them; an env without those infos is named."""
+    expert = PotentialFieldController(scenario_config("obstacles-3", n_obstacles=12))
+    env = make_vec_env("obstacles-3", n_envs=2, seed=3, n_obstacles=12, max_steps=20)
+    seen: list[list[dict]] = []
+    step = env.step
+
+    def recording_step(actions):
+        out = step(actions)
+        seen.append(out[3])
+        return out
+
+    env.step = recording_step
+    _, data, _ = _rollout(
+        _small_model(env), expert, env, env.reset(), 60, False, collision_window=4
+    )
+    hits = np.array(
+        [[i["hit_obstacle"] + i["hit_agent"] > 0 for i in step_infos] for step_infos in seen]
+    )
+    assert hits.sum() > 0  # the untrained learner collides in these scenes
+    expected = collision_windows(hits, data["dones"] > 0, 4)
+    np.testing.assert_array_equal(data["before_collision"] > 0, expected)
+    assert expected.sum() > hits.sum()
+    with pytest.raises(ValueError, match="needs step infos with 'hit_obstacle'"):
+        imitation_module._step_hits([{"success": True}])
 
 
 def test_weight_decay_shrinks_the_weights():

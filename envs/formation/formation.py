@@ -184,10 +184,15 @@ class FormationEnv(ParallelEnv):
         terminated = paid and cfg.terminate_on_success
         truncated = (not terminated) and self.steps >= cfg.max_steps
         obs = self._observations()
-        infos: dict[str, dict] = {a: {} for a in self.agents}
+        # every step: this step's new collisions (episodes go on after one, so the counts alone
+        # do not say when it happened); the last step adds the episode's summary
+        infos: dict[str, dict] = {
+            a: {"hit_obstacle": int(hit_obstacle[i]), "hit_agent": int(hit_agent[i])}
+            for i, a in enumerate(self.agents)
+        }
         if terminated or truncated:
             for i, a in enumerate(self.agents):
-                infos[a] = self._episode_info(i)
+                infos[a].update(self._episode_info(i))
         names = self.agents
         out = (
             obs,
