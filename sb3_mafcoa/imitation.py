@@ -411,6 +411,33 @@ class DaggerState:
             )
 
 
+def policy_modes(
+    policy: ActorCriticPolicy, data: dict[str, np.ndarray], n: int, batch_teams: int = 256
+) -> np.ndarray:
+    """The most likely action of ``policy`` on every stored row, in evaluation mode.
+
+    :param policy: the policy to score.
+    :param data: rows by key, leading dims ``(steps, rows)``, whole teams of ``n`` rows (the
+        extractor attends within a team, so rows cannot be scored one by one).
+    :param n: agents per team.
+    :param batch_teams: teams per forward pass.
+    :return: ``(steps * rows,)`` int64 actions, in ``data``'s order.
+    """
+    obs = {k: v.reshape(-1, *v.shape[2:]) for k, v in data.items() if k not in NON_OBSERVATION_KEYS}
+    chosen = []
+    was_training = policy.training
+    policy.set_training_mode(False)
+    with torch.no_grad():
+        for s in range(0, len(obs["team_obs"]), batch_teams * n):
+            chunk = {
+                k: torch.as_tensor(v[s : s + batch_teams * n], device=policy.device)
+                for k, v in obs.items()
+            }
+            chosen.append(policy.get_distribution(chunk).mode().cpu().numpy())
+    policy.set_training_mode(was_training)
+    return np.concatenate(chosen).astype(np.int64)
+
+
 def fresh_scores(
     policy: ActorCriticPolicy, data: dict[str, np.ndarray], n: int, batch_teams: int = 256
 ) -> dict[str, float]:
@@ -430,19 +457,7 @@ def fresh_scores(
         ``fresh_capped``, the share where it is at :data:`REGRET_CAP` (a predicted collision or a
         detour of at least one unit).
     """
-    obs = {k: v.reshape(-1, *v.shape[2:]) for k, v in data.items() if k not in NON_OBSERVATION_KEYS}
-    chosen = []
-    was_training = policy.training
-    policy.set_training_mode(False)
-    with torch.no_grad():
-        for s in range(0, len(obs["team_obs"]), batch_teams * n):
-            chunk = {
-                k: torch.as_tensor(v[s : s + batch_teams * n], device=policy.device)
-                for k, v in obs.items()
-            }
-            chosen.append(policy.get_distribution(chunk).mode().cpu().numpy())
-    policy.set_training_mode(was_training)
-    actions = np.concatenate(chosen).astype(np.int64)
+    actions = policy_modes(policy, data, n, batch_teams)
     scores = {"fresh_accuracy": float(np.mean(actions == data["labels"].reshape(-1)))}
     if "regrets" in data:
         regrets = data["regrets"].reshape(len(actions), -1)

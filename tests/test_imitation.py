@@ -33,6 +33,7 @@ from sb3_mafcoa.imitation import (
     fit_rows,
     fresh_scores,
     imitation_settings,
+    policy_modes,
     round_learning_rates,
     soft_targets,
 )
@@ -921,6 +922,8 @@ def test_fresh_scores_score_the_policy_before_its_fit():
         "fresh_capped": np.mean(taken >= REGRET_CAP),
     }
     assert fresh_scores(model.policy, data, n=3, batch_teams=5) == pytest.approx(expected)
+    for batch_teams in (1, 5, 256):  # any batching of whole teams gives the one-pass modes
+        np.testing.assert_array_equal(policy_modes(model.policy, data, 3, batch_teams), modes)
     history = dagger_warm_start(
         model,
         planner,
