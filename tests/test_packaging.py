@@ -67,7 +67,9 @@ def test_wheel_holds_every_module_config_and_checkpoint(built_wheel: tuple[set[s
     assert any(n.startswith("sb3_mafcoa/checkpoints/") and n.endswith(".zip") for n in expected)
     assert expected - names == set()
     assert not any("__pycache__" in n for n in names)
-    assert any(n.endswith(".dist-info/licenses/LICENSE") or n.endswith(".dist-info/LICENSE") for n in names)
+    assert any(
+        n.endswith(".dist-info/licenses/LICENSE") or n.endswith(".dist-info/LICENSE") for n in names
+    )
 
 
 def test_wheel_builds_without_package_warnings(built_wheel: tuple[set[str], str]) -> None:

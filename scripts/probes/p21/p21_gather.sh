@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # P21 (twenty-ninth session): the probe-seed rows of every P21 arm (imitation.collision_weight=30, the rows up to 6
 # steps before a collision weighted 30x; 300 episodes from seed 20000, 12 obstacles, no mask; evaluate_zip.sh wrote
-# logs/probes/p18f_probe_<NAME>.log for each) into docs/results/p21_probe_seeds.jsonl. Arms whose logs are absent
-# are left out (pass their names to see an error instead: the gather refuses a missing log).
+# logs/probes/p18f_probe_<NAME>.log for each) into docs/results/p21_probe_seeds.jsonl (a missing log is an error),
+# and collision_rows.py's agreement on each run's stored rows before a collision into
+# docs/results/p21_collision_rows.jsonl.
 set -e
 cd "$(dirname "$0")/../../.."
 L=logs
@@ -10,12 +11,17 @@ rows=()
 add_rounds() {  # NAME N ROUND...
   local name=$1 n=$2; shift 2
   for k in "$@"; do
-    [ -s logs/probes/p18f_probe_p19_${name}_r$k.log ] || continue
     rows+=(p19_${name}_r$k=$L/exp_p19_${name}/mafcoa/obstacles-${n}_1/checkpoints/imitation_round_$k.zip)
   done
 }
-add_rounds teacher6_lr1e-4_cw30_s8 6 1 2
-add_rounds teacher6_lr1e-4_cw30_s9 6 1 2
+add_rounds teacher6_lr1e-4_cw30_s8 6 1 2 3
+add_rounds teacher6_lr1e-4_cw30_s9 6 1 2 3
 add_rounds rounds_planner_cw30_s8 6 1 2
 add_rounds rounds_planner_cw30_s9 6 1 2
 .venv/bin/python scripts/probes/p18/gather_probes.py docs/results/p21_probe_seeds.jsonl "${rows[@]}"
+E85=sb3_mafcoa/checkpoints/mafcoa_obstacles-6.zip
+for run in teacher6_lr1e-4_cw30_s8:3 teacher6_lr1e-4_cw30_s9:3 rounds_planner_cw30_s8:2 rounds_planner_cw30_s9:2; do
+  R=$L/exp_p19_${run%:*}/mafcoa/obstacles-6_1; models=(--model E85=$E85)
+  for k in $(seq ${run#*:}); do models+=(--model r$k=$R/checkpoints/imitation_round_$k.zip); done
+  .venv/bin/python scripts/probes/p21/collision_rows.py --run $R "${models[@]}"
+done > docs/results/p21_collision_rows.jsonl
