@@ -488,6 +488,32 @@ def _row_weights(
     return weights
 
 
+def _check_rows(
+    rows: dict[str, np.ndarray],
+    soft_labels: float,
+    regret_weight: float,
+    danger_weight: float,
+    miss_weight: float,
+    collision_weight: float,
+) -> None:
+    """Raise if ``rows`` lack a key the fit's settings read (stored rows of an older run, say)."""
+    needed = {"labels": "the fit", "returns": "the value regression"}
+    if soft_labels > 0:
+        needed["targets"] = "soft_labels > 0"
+    for key, value in (
+        ("regret_weight", regret_weight > 0),
+        ("danger_weight", danger_weight != 1),
+        ("miss_weight", miss_weight != 1),
+    ):
+        if value:
+            needed.setdefault("regrets", key)
+    if collision_weight != 1:
+        needed["before_collision"] = "collision_weight"
+    missing = [f"{k!r} (for {why})" for k, why in needed.items() if k not in rows]
+    if missing:
+        raise ValueError(f"fit_rows: the rows lack {', '.join(missing)}")
+
+
 def fit_rows(
     policy: ActorCriticPolicy,
     optimizer: torch.optim.Optimizer,
@@ -526,6 +552,7 @@ def fit_rows(
         (:func:`collision_windows`).
     :return: the mean loss and the accuracy of the policy's modes, over all minibatches.
     """
+    _check_rows(rows, soft_labels, regret_weight, danger_weight, miss_weight, collision_weight)
     per_batch = max(1, batch_size // n)
     policy.set_training_mode(True)
     losses, correct, seen = [], 0, 0

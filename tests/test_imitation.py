@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -964,3 +965,13 @@ def test_fit_rows_fits_stored_rows_in_whole_teams(monkeypatch):
     for agents in seen:
         np.testing.assert_array_equal(agents, np.tile(np.arange(3), len(agents) // 3))
     assert not model.policy.training
+    # rows stored without a key the settings read: a named error before any step, not a KeyError
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    for settings, key in (
+        ({"collision_weight": 5.0}, "'before_collision' (for collision_weight)"),
+        ({"miss_weight": 3.0, "soft_labels": 0.05}, "'regrets' (for miss_weight)"),
+    ):
+        lacking = {k: v for k, v in rows.items() if not key.startswith(repr(k))}
+        with pytest.raises(ValueError, match=re.escape(key)):
+            fit_rows(model.policy, optimizer, lacking, 3, 1, 20, **settings)
+    assert all(torch.equal(a, b) for a, b in zip(before, model.policy.parameters()))
