@@ -24,6 +24,8 @@ add_rounds teacher6_lr1e-4_obstmask_s8 6 1 2
 add_rounds teacher6_lr1e-4_obstmask_s9 6 1 2
 add_rounds teacher6_lr1e-4_obstmask_dw10_miss30_s8 6 1 2
 add_rounds teacher6_lr1e-4_obstmask_dw10_miss30_s9 6 1 2
+add_rounds teacher6_lr1e-4_obstmask_dw10_miss30_envs64_s8 6 1 2 3
+add_rounds teacher6_lr1e-4_obstmask_dw10_miss30_envs64_s9 6 1 2
 # E85 behind the mask's obstacle part alone (python -m sb3_mafcoa shield ... --set teammates=none)
 rows+=(p21_E85_obstacle_mask=logs/p21/mafcoa-obstacle-mask_obstacles-6.zip)
 .venv/bin/python scripts/probes/p18/gather_probes.py docs/results/p21_probe_seeds.jsonl "${rows[@]}"
