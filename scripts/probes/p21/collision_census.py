@@ -1,4 +1,4 @@
-"""P21 (twenty-ninth session): are the safety mask's vetoes just before a collision the fatal ones? The student acts
+"""P21 (thirtieth session): are the safety mask's vetoes just before a collision the fatal ones? The student acts
 alone (no mask); a shielded zip only scores each chosen action (P20's VetoRecorder), and the env's step infos give
 each agent's collisions per step. For every contact onset (an agent overlapping an obstacle, or a teammate, in a step
 after one in which it did not) it counts whether that agent took a vetoed choice in the ``--window`` steps up to and

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# P21 (twenty-ninth session): collision_census.py on the probe seeds (300 episodes from 20000, 12 obstacles) for E85
+# P21 (thirtieth session): collision_census.py on the probe seeds (300 episodes from 20000, 12 obstacles) for E85
 # and three collision-weighted round students, each scored by the shipped 6-agent mask, two at once:
 # docs/results/p21_collision_census.jsonl (E85 first, then the students in the order below).
 set -e

@@ -1,4 +1,4 @@
-"""P21 (twenty-ninth session): does ``imitation.collision_weight`` fit the rows before a collision? On a DAgger
+"""P21 (thirtieth session): does ``imitation.collision_weight`` fit the rows before a collision? On a DAgger
 run's stored rows (those with ``before_collision``, the rows up to ``collision_window`` steps before a collision in
 the rollout that gathered them), each checkpoint's agreement with the expert's label, on the rows before a collision
 and on the rest, for each round's rows separately (round k's rows are fitted from round k on; held out before), and,

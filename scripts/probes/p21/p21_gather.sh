@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# P21 (twenty-ninth session): the probe-seed rows of every P21 arm (imitation.collision_weight=30, the rows up to 6
+# P21 (thirtieth session): the probe-seed rows of every P21 arm (imitation.collision_weight=30, the rows up to 6
 # steps before a collision weighted 30x; the teacher behind the mask's obstacle part alone, with and without the
 # danger and miss weights; 300 episodes from seed 20000, 12 obstacles, no mask unless the zip carries one, as
 # p21_E85_obstacle_mask does; evaluate_zip.sh wrote
