@@ -184,8 +184,9 @@ class FormationEnv(ParallelEnv):
         terminated = paid and cfg.terminate_on_success
         truncated = (not terminated) and self.steps >= cfg.max_steps
         obs = self._observations()
-        # every step: this step's new collisions (episodes go on after one, so the counts alone
-        # do not say when it happened); the last step adds the episode's summary
+        # every step: the obstacles and teammates each agent overlaps now (a contact lasting k steps
+        # counts in each; episodes go on after one, so the episode's counts alone do not say when
+        # it came); the last step adds the episode's summary
         infos: dict[str, dict] = {
             a: {"hit_obstacle": int(hit_obstacle[i]), "hit_agent": int(hit_agent[i])}
             for i, a in enumerate(self.agents)
