@@ -12,12 +12,7 @@ for run in p19_anchor1_s8 p19_sharpT025_s8 p19_sharpT025_bonus50_pen10_s8; do
 done
 R=$L/exp_p18h_n3_p19_sharpT025_s8/mafcoa/obstacles-3_1/checkpoints
 for k in 100008 200016 500016; do rows+=(n3_p19_sharpT025_s8_$k=$R/step_$k.zip); done
-add_rounds() {  # NAME N ROUND...
-  local name=$1 n=$2; shift 2
-  for k in "$@"; do
-    rows+=(p19_${name}_r$k=$L/exp_p19_${name}/mafcoa/obstacles-${n}_1/checkpoints/imitation_round_$k.zip)
-  done
-}
+source scripts/probes/probe_args.sh  # add_rounds
 add_rounds teacher3_s8 3 1 2 3 4
 add_rounds teacher3_sharp_regret_lr3e-4_s8 3 1 2 4
 add_rounds teacher3_danger10_s8 3 1 2 3 4

@@ -22,26 +22,37 @@ from stable_baselines3 import PPO
 from sb3_mafcoa.imitation import fresh_scores
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def run_models_parser(description: str) -> argparse.ArgumentParser:
+    """The arguments of the stored-rows probes: a DAgger run folder and the checkpoints to score."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--run", required=True, help="the DAgger run folder")
     ap.add_argument("--model", action="append", required=True, help="NAME=ZIP, repeatable")
-    args = ap.parse_args()
+    return ap
+
+
+def stored_rounds(run: Path, key: str, why: str) -> tuple[list[dict[str, np.ndarray]], int]:
+    """A DAgger run's stored rows split by the round that gathered them (leading dim rows), and
+    the agents per team; exits naming ``key`` (with ``why``) if the rows lack it."""
+    data = dict(np.load(run / "checkpoints" / "imitation_dataset.npz"))
+    if key not in data:
+        raise SystemExit(f"{run}: the stored rows have no {key} ({why})")
+    records = json.loads((run / "imitation.json").read_text())
+    bounds = [0] + [int(r["dataset_rows"]) for r in records]  # rows so far, after each round
+    rounds = [{k: v[a:b] for k, v in data.items()} for a, b in zip(bounds[:-1], bounds[1:])]
+    return rounds, int(data["adjacency"].shape[1])
+
+
+def main() -> None:
+    args = run_models_parser(__doc__.splitlines()[0]).parse_args()
     torch.set_num_threads(1)
     run = Path(args.run)
-    data = dict(np.load(run / "checkpoints" / "imitation_dataset.npz"))
-    if "regrets" not in data:
-        raise SystemExit(f"{run}: the stored rows have no regrets (see this script's docstring)")
-    records = json.loads((run / "imitation.json").read_text())
-    n = int(data["adjacency"].shape[1])
-    bounds = [0] + [int(r["dataset_rows"]) for r in records]  # rows so far, after each round
+    rounds, n = stored_rounds(run, "regrets", "see this script's docstring")
     for pair in args.model:
         name, path = pair.split("=", 1)
         policy = PPO.load(path, device="cpu").policy
         cells = []
-        for k in range(len(records)):
-            rows = {key: v[bounds[k] : bounds[k + 1]][None] for key, v in data.items()}
-            scores = fresh_scores(policy, rows, n)
+        for k, rows in enumerate(rounds):
+            scores = fresh_scores(policy, {key: v[None] for key, v in rows.items()}, n)
             cells.append(
                 {
                     "rows_of_round": k + 1,

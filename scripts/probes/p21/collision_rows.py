@@ -10,38 +10,30 @@ where the rows stored regrets, the share of capped choices. Prints one JSON line
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 from stable_baselines3 import PPO
 
-from sb3_mafcoa.imitation import REGRET_CAP, policy_modes
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p20"))
+from capped_rows import run_models_parser, stored_rounds  # noqa: E402
+
+from sb3_mafcoa.imitation import REGRET_CAP, policy_modes  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--run", required=True, help="the DAgger run folder")
-    ap.add_argument("--model", action="append", required=True, help="NAME=ZIP, repeatable")
-    args = ap.parse_args()
+    args = run_models_parser(__doc__.splitlines()[0]).parse_args()
     torch.set_num_threads(1)
     run = Path(args.run)
-    data = dict(np.load(run / "checkpoints" / "imitation_dataset.npz"))
-    if "before_collision" not in data:
-        raise SystemExit(
-            f"{run}: the stored rows have no before_collision (collision_weight was 1)"
-        )
-    records = json.loads((run / "imitation.json").read_text())
-    n = int(data["adjacency"].shape[1])
-    bounds = [0] + [int(r["dataset_rows"]) for r in records]  # rows so far, after each round
+    rounds, n = stored_rounds(run, "before_collision", "collision_weight was 1")
     for pair in args.model:
         name, path = pair.split("=", 1)
         policy = PPO.load(path, device="cpu").policy
         cells = []
-        for k in range(len(records)):
-            rows = {key: v[bounds[k] : bounds[k + 1]] for key, v in data.items()}
+        for k, rows in enumerate(rounds):
             modes = policy_modes(policy, {key: v[None] for key, v in rows.items()}, n)
             agree = modes == rows["labels"].reshape(-1)
             before = rows["before_collision"].reshape(-1).astype(bool)

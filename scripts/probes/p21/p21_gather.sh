@@ -10,12 +10,7 @@ set -e
 cd "$(dirname "$0")/../../.."
 L=logs
 rows=()
-add_rounds() {  # NAME N ROUND...
-  local name=$1 n=$2; shift 2
-  for k in "$@"; do
-    rows+=(p19_${name}_r$k=$L/exp_p19_${name}/mafcoa/obstacles-${n}_1/checkpoints/imitation_round_$k.zip)
-  done
-}
+source scripts/probes/probe_args.sh  # add_rounds
 add_rounds teacher6_lr1e-4_cw30_s8 6 1 2 3
 add_rounds teacher6_lr1e-4_cw30_s9 6 1 2 3
 add_rounds rounds_planner_cw30_s8 6 1 2
