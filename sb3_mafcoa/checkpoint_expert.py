@@ -21,7 +21,11 @@ class CheckpointExpert(LeastCostExpert):
     """A checkpoint's policy, through its safety mask if it has one, as an expert with action
     costs: ``costs = -log pi(a | obs)``, and ``inf`` for the actions its mask removes. So its
     action is the checkpoint's deterministic one, and DAgger's ``soft_labels: 1`` targets
-    (``softmax(-costs)``) are the checkpoint's own action distribution.
+    (``softmax(-costs)``) are the checkpoint's own action distribution, exactly 0 on the removed
+    actions. Its clipped regrets (:func:`~sb3_mafcoa.imitation.clipped_regrets`) are at the cap on
+    the removed actions and on every action with under 1/e of the best one's probability, so
+    they do not tell the mask's removals apart (``imitation.danger_weight`` then weighs nearly
+    every row; docs/experiments.md, P22).
 
     :param config: the env's config (the checkpoint must fit its observation space).
     :param path: the checkpoint zip (any policy of this project, e.g.

@@ -660,15 +660,19 @@ def dagger_warm_start(
         expert in the learner's rounds too, so each round also stores the expert's own states;
         the reported rollout success is the other teams', the new rows' scores cover all teams.
     :param danger_weight: weight of the danger rows in each fit, the rows where some action's
-        clipped regret is at :data:`REGRET_CAP` (a collision the planner predicts, or an action a
-        checkpoint expert's mask removes), against 1 for the others (:func:`fit_rows`): the
-        states where some choice is costly, which carry the failures (docs/experiments.md, P12;
-        a third of the rows at 12 obstacles in P19). 1 (the default) weighs every row alike.
-        Needs an expert with action costs.
+        clipped regret is at :data:`REGRET_CAP` (a collision the planner predicts), against 1 for
+        the others (:func:`fit_rows`): the states where some choice is costly, which carry the
+        failures (docs/experiments.md, P12; a third of the rows at 12 obstacles in P19). With a
+        :class:`~sb3_mafcoa.checkpoint_expert.CheckpointExpert` the cap is reached by the actions
+        its mask removes and also by every action with under 1/e of its best action's
+        probability, so nearly every row is a danger row (99.99% in P22) and the weight has next
+        to no effect. 1 (the default) weighs every row alike. Needs an expert with action costs.
     :param miss_weight: weight of the missed rows in each fit, the rows where the policy's own
         most likely action (as it is at that minibatch) has its clipped regret at the cap: the
         choices that fail, 0.3-1.8% of the rows in P19, against ``danger_weight``'s third. Their
-        weight is ``danger_weight * miss_weight``. 1 (the default) adds no weight.
+        weight is ``danger_weight * miss_weight``. With a checkpoint expert they are the rows
+        where the policy's choice is one the expert's mask removes or one with under 1/e of the
+        expert's best action's probability. 1 (the default) adds no weight.
         Needs an expert with action costs.
     :param collision_weight: a further weight on the rows of an agent in the
         ``collision_window`` steps up to and including each step in which it collided in the

@@ -12,7 +12,7 @@ from envs.scenarios import make_env, scenario_config
 from sb3_mafcoa.checkpoint_expert import CheckpointExpert
 from sb3_mafcoa.config import ConfigError, load_config
 from sb3_mafcoa.evaluation import stack_observations
-from sb3_mafcoa.imitation import make_dagger_expert, soft_targets
+from sb3_mafcoa.imitation import REGRET_CAP, clipped_regrets, make_dagger_expert, soft_targets
 from sb3_mafcoa.pretrained import pretrained_path
 from sb3_mafcoa.training import train
 
@@ -70,6 +70,22 @@ def test_a_shielded_checkpoints_removed_actions_cost_inf():
         )
         removed += int((~keep).sum())
     assert removed > 0  # the episode has states where the mask removes actions
+
+
+def test_a_checkpoints_capped_regrets_are_its_removals_and_its_unlikely_actions():
+    # the documented reason imitation.danger_weight weighs nearly every row with this expert
+    path = pretrained_path("mafcoa-shielded", "obstacles-3")
+    expert = CheckpointExpert(scenario_config("obstacles-3", n_obstacles=12), str(path))
+    removed = unlikely = 0
+    for batch in _observations(3, 40):
+        costs = expert.action_costs(batch)
+        capped = clipped_regrets(costs) >= REGRET_CAP
+        best = costs.min(axis=-1, keepdims=True)
+        np.testing.assert_array_equal(capped, costs - best >= 1.0)  # p < p_best / e, or removed
+        np.testing.assert_array_equal(soft_targets(costs, 1.0) == 0, np.isinf(costs))
+        removed += int(np.isinf(costs).sum())
+        unlikely += int((capped & np.isfinite(costs)).sum())
+    assert removed > 0 and unlikely > removed
 
 
 def test_a_checkpoint_for_another_team_size_or_no_path_is_refused(tmp_path):
