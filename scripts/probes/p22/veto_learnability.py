@@ -2,9 +2,10 @@
 shipped 6-agent student's representation already hold it? The rule (the obstacle part of the mask, P21: the actions
 whose every 6-step continuation meets an obstacle) is a function of the agent's own observation, and the stored
 DAgger rows of an obstacle-part teacher carry it: the actions that teacher removes have soft target exactly 0 (its
-costs are infinite there; every kept action has a target above 1e-40 in these runs, and the clipped regrets cannot
-tell them apart: a kept action with under 1/e of the best one's probability is at the cap too). A small head (two hidden layers of 128) is trained with a class-balanced binary cross-entropy to predict, per
-row and action, whether the rule removes it, from three inputs:
+costs are infinite there; the kept actions' targets were above 1e-33 in the datasets checked). The clipped regrets
+cannot tell them apart: a kept action with under 1/e of the best one's probability is at the cap too. A small head
+(two hidden layers of 128) is trained with a class-balanced binary cross-entropy (``--fatal-weight`` weighs the
+student's own removed choices more) to predict, per row and action, whether the rule removes it, from four inputs:
 
 * ``raw``: the agent's own observation (its ``team_obs`` row, the 12 sensed obstacle rows and their mask), a plain
   MLP from scratch: whether the rule can be learned from this many rows at all;
@@ -12,7 +13,7 @@ row and action, whether the rule removes it, from three inputs:
 * ``latent``: the student's actor latent (frozen), the input of its action logits;
 * ``features_raw``: the features and the raw observation side by side;
 
-and the student's own action probabilities serve as a fourth score (a low probability as a prediction of a veto).
+and the student's own action probabilities serve as a fifth score (a low probability as a prediction of a veto).
 The heads train on the TRAIN run's stored rows and are scored on the TEST run's (other scenes, another obstacle
 count if the runs differ): ROC AUC over all (row, action) pairs; on the fatal rows (the student's own choice is
 removed), the share whose choice the head flags (probability > 0.5); on the other rows, the share whose choice it
