@@ -81,7 +81,8 @@ def test_a_checkpoints_capped_regrets_are_its_removals_and_its_unlikely_actions(
         costs = expert.action_costs(batch)
         capped = clipped_regrets(costs) >= REGRET_CAP
         best = costs.min(axis=-1, keepdims=True)
-        np.testing.assert_array_equal(capped, costs - best >= 1.0)  # p < p_best / e, or removed
+        # a regret of 1 nat is p < p_best / e; a removed action's is inf
+        np.testing.assert_array_equal(capped, costs - best >= REGRET_CAP)
         np.testing.assert_array_equal(soft_targets(costs, 1.0) == 0, np.isinf(costs))
         removed += int(np.isinf(costs).sum())
         unlikely += int((capped & np.isfinite(costs)).sum())
