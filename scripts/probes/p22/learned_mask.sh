@@ -10,7 +10,7 @@ cd "$(dirname "$0")/../../.."
 PY=.venv/bin/python; X=mafcoa/obstacles-6_1
 O=logs/exp_p19_teacher6_lr1e-4_obstmask_dw10_miss30; F=logs/exp_p19_teacher6_lr1e-4
 OBST1=(${O}_o24_envs64_s8/$X)                                    # 576,000 rows at 24 obstacles
-OBST3=(${O}_o24_envs64_s8/$X ${O}_envs64_s8/$X ${O}_envs64_s9/$X)  # and 2 x 1,728,000 at 12
+OBST3=(${O}_o24_envs64_s8/$X ${O}_envs64_s8/$X ${O}_envs64_s9/$X)  # and 1,728,000 + 1,152,000 at 12
 FULL=(${F}_cw30_s8/$X ${F}_cw30_s9/$X ${F}_o24_s8/$X ${F}_o24_s9/$X)  # the full mask's removals, 576,000 rows
 tmp=$(mktemp -d)
 for w in 1 30; do

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # P22 (thirty-first session): learned_mask_dagger.py, the obstacle head refitted on the masked student's own states
 # (two rounds of 1000 episodes from seed 50000 after round 0), from the 576,000 stored rows at 24 obstacles and from
-# all 2,880,000 (learned_mask.sh's OBST1 and OBST3), the two at once; each round evaluated on 300 episodes from
+# all 3,456,000 (learned_mask.sh's OBST1 and OBST3), the two at once; each round evaluated on 300 episodes from
 # seeds 20000, 7100 and 40000. Writes docs/results/p22_learned_mask_dagger.jsonl (576,000 first).
 set -e
 cd "$(dirname "$0")/../../.."

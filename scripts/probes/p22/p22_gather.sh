@@ -2,7 +2,8 @@
 # P22 (thirty-first session): the probe-seed rows of every P22 arm (300 episodes from seed 20000, 12 obstacles, no mask
 # unless the zip carries one; evaluate_zip.sh, or density_round1.sh through it, wrote logs/probes/p18f_probe_<NAME>.log
 # for each) into docs/results/p22_probe_seeds.jsonl (a missing log is an error). The held-out rows are heldout.sh's
-# docs/results/p22_fresh300_*.json; the learned-mask rows are learned_mask.sh's docs/results/p22_learned_mask.jsonl.
+# docs/results/p22_fresh300_*.json; the learned-mask rows are learned_mask.sh's docs/results/p22_learned_mask.jsonl
+# and learned_mask_dagger.sh's docs/results/p22_learned_mask_dagger.jsonl.
 set -e
 cd "$(dirname "$0")/../../.."
 rows=()
