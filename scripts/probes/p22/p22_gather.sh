@@ -3,7 +3,7 @@
 # unless the zip carries one; evaluate_zip.sh, or density_round1.sh through it, wrote logs/probes/p18f_probe_<NAME>.log
 # for each) into docs/results/p22_probe_seeds.jsonl (a missing log is an error). The held-out rows are heldout.sh's
 # docs/results/p22_fresh300_*.json; the learned-mask rows are learned_mask.sh's docs/results/p22_learned_mask.jsonl
-# and learned_mask_dagger.sh's docs/results/p22_learned_mask_dagger.jsonl.
+# and learned_mask_dagger.sh's docs/results/p22_learned_mask_dagger.jsonl (learned_mask_seeds.sh: p22_learned_mask_seeds.jsonl).
 set -e
 cd "$(dirname "$0")/../../.."
 rows=()
