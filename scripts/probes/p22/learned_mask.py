@@ -23,6 +23,8 @@ import torch
 from stable_baselines3 import PPO
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
+from masked_eval import breakdown  # noqa: E402
 from veto_learnability import E85, VetoHead, fit_head, load_rows, student_outputs  # noqa: E402
 
 from envs.scenarios import make_env  # noqa: E402
@@ -43,6 +45,7 @@ class LearnedMaskPolicy:
         obs, _ = policy.obs_to_tensor(observation)
         features = policy._actor_features(obs)
         logits = policy.action_net(policy.mlp_extractor.forward_actor(features))
+        self.observed(obs, features, logits)
         flagged = torch.zeros_like(logits, dtype=torch.bool)
         for head in self.heads:
             flagged |= torch.sigmoid(head(features)) > self.threshold
@@ -52,12 +55,20 @@ class LearnedMaskPolicy:
         self.changed += int((actions != logits.argmax(-1)).sum())
         return actions.numpy(), None
 
+    def observed(self, obs: dict, features: torch.Tensor, logits: torch.Tensor) -> None:
+        """Called in each ``predict`` with the step's tensors, before the mask; nothing by default."""
 
-def train_head(
-    model: PPO, specs: list[str], epochs: int, seed: int, fatal_weight: float = 1.0
-) -> VetoHead:
-    """veto_learnability's head on the student's actor features over the stored rows of ``specs``
-    (the student's own vetoed choices weigh ``fatal_weight`` more)."""
+
+def causes(results: list) -> dict[str, float]:
+    """P18's success and failures by cause (masked_eval.breakdown), rounded for the JSON rows."""
+    return {k: round(v, 4) for k, v in breakdown(results).items()}
+
+
+def stored_features(
+    model: PPO, specs: list[str]
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """Per run of ``specs``: the student's actor features on its stored rows, the obstacle part's removals
+    there (veto_learnability.load_rows) and the student's own choice."""
     features, vetoes, chosen = [], [], []
     for spec in specs:  # one run at a time: the features are a fraction of the stored rows' size
         obs, veto = load_rows(spec)
@@ -66,6 +77,15 @@ def train_head(
         chosen.append(out["log_probs"].argmax(-1))
         vetoes.append(veto)
         del obs, out
+    return features, vetoes, chosen
+
+
+def train_head(
+    model: PPO, specs: list[str], epochs: int, seed: int, fatal_weight: float = 1.0
+) -> VetoHead:
+    """veto_learnability's head on the student's actor features over the stored rows of ``specs``
+    (the student's own vetoed choices weigh ``fatal_weight`` more)."""
+    features, vetoes, chosen = stored_features(model, specs)
     return fit_head(
         np.concatenate(features),
         np.concatenate(vetoes),
@@ -123,9 +143,6 @@ def main() -> None:
             results = run_episodes_batched(
                 lambda: make_env("obstacles-6", n_obstacles=12), policy, first, args.episodes
             )
-            obstacle = [r.collisions_obstacle > 0 for r in results]
-            teammate = [r.collisions_obstacle == 0 and r.collisions_agent > 0 for r in results]
-            clean = [r.collisions == 0 and not r.success for r in results]
             row = {
                 "model": args.model,
                 "train": args.train,
@@ -136,10 +153,7 @@ def main() -> None:
                 "threshold": threshold,
                 "seed": first,
                 "episodes": args.episodes,
-                "success": round(float(np.mean([r.success for r in results])), 4),
-                "obstacle_hit": round(float(np.mean(obstacle)), 4),
-                "teammate_hit_only": round(float(np.mean(teammate)), 4),
-                "clean_not_formed": round(float(np.mean(clean)), 4),
+                **causes(results),
                 "changed_choices": round(policy.changed / max(policy.decisions, 1), 5),
                 "fit_s": round(fit_s, 1),
                 "wall_s": round(time.perf_counter() - t1, 1),

@@ -24,8 +24,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.preprocessing import preprocess_obs
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from learned_mask import LearnedMaskPolicy  # noqa: E402
-from veto_learnability import E85, fit_head, load_rows, student_outputs  # noqa: E402
+from learned_mask import LearnedMaskPolicy, causes, stored_features  # noqa: E402
+from veto_learnability import E85, fit_head  # noqa: E402
 
 from envs.scenarios import make_env  # noqa: E402
 from sb3_mafcoa.evaluation import run_episodes_batched  # noqa: E402
@@ -46,34 +46,21 @@ class LabellingPolicy(LearnedMaskPolicy):
         self.removed: list[np.ndarray] = []
         self.chosen: list[np.ndarray] = []
 
-    @torch.no_grad()
-    def predict(self, observation, deterministic: bool = True):
+    def observed(self, obs: dict, features: torch.Tensor, logits: torch.Tensor) -> None:
         policy = self.model.policy
-        obs, _ = policy.obs_to_tensor(observation)
-        features = policy._actor_features(obs)
-        logits = policy.action_net(policy.mlp_extractor.forward_actor(features))
         prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
         n_agents = policy.observation_space["team_obs"].shape[0]
         self.features.append(features.numpy())
         self.removed.append(~safe_actions(prepared, n_agents, **self.settings).numpy())
         self.chosen.append(logits.argmax(-1).numpy())
-        return super().predict(observation, deterministic)
 
 
 def evaluate(policy: LearnedMaskPolicy, first: int, episodes: int) -> dict[str, float]:
     results = run_episodes_batched(
         lambda: make_env("obstacles-6", n_obstacles=12), policy, first, episodes
     )
-    return {
-        "success": round(float(np.mean([r.success for r in results])), 4),
-        "obstacle_hit": round(float(np.mean([r.collisions_obstacle > 0 for r in results])), 4),
-        "teammate_hit_only": round(
-            float(
-                np.mean([r.collisions_obstacle == 0 and r.collisions_agent > 0 for r in results])
-            ),
-            4,
-        ),
-    }
+    rates = causes(results)
+    return {k: rates[k] for k in ("success", "obstacle_hit", "teammate_hit_only")}
 
 
 def main() -> None:
@@ -96,14 +83,7 @@ def main() -> None:
         **search_settings(PPO.load(SHIELD, device="cpu").policy.safety_mask or {}),
         "teammates": "none",
     }
-    features, removed, chosen = [], [], []
-    for spec in args.train:
-        obs, veto = load_rows(spec)
-        out = student_outputs(model, obs)
-        features.append(out["features"])
-        chosen.append(out["log_probs"].argmax(-1))
-        removed.append(veto)
-        del obs, out
+    features, removed, chosen = stored_features(model, args.train)
     head = None  # round 0 fits it on the stored rows alone
     for k in range(args.rounds + 1):
         t0 = time.perf_counter()
