@@ -1,4 +1,4 @@
-"""``python -m sb3_mafcoa {main,train,evaluate,render,diagnose,table,select,plot,sweep,report,ship,shield}`` (also
+"""``python -m sb3_mafcoa {main,train,evaluate,render,diagnose,table,select,plot,sweep,report,ship,shield,veto}`` (also
 
 Bad input (unknown scenario, missing or foreign checkpoint, config typo) ends with a one-line
 ``error: ...`` on stderr and exit code 2, not a traceback.
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -39,6 +40,8 @@ def _policy_for(
     mask = getattr(model.policy, "safety_mask", None)
     if getattr(model.policy, "mask_acts", False):  # not the paper's model alone: say so
         print(f"note: {model_path} acts through the safety mask {mask}", file=sys.stderr)
+    if getattr(model.policy, "veto_net", None) is not None:
+        print(f"note: {model_path} acts through a learned veto head", file=sys.stderr)
     return model, model_path
 
 
@@ -231,6 +234,62 @@ def cmd_shield(args: argparse.Namespace) -> int:
         return 0
     model = shield_checkpoint(args.model, args.out, settings)
     print(f"wrote {args.out}: {args.model} with safety_mask={model.policy.safety_mask}")
+    return 0
+
+
+def cmd_veto(args: argparse.Namespace) -> int:
+    from envs.scenarios import make_env
+    from sb3_mafcoa.model_io import atomic_write_json, describe_mismatch, load_with_veto_head
+    from sb3_mafcoa.ship import portable
+    from sb3_mafcoa.veto import fit_veto_head
+
+    if (args.out is None) == (args.ship is None):
+        raise ConfigError("veto: give exactly one of --out and --ship")
+    settings = _key_values(args.set, "--set")
+    model = load_with_veto_head(args.model, settings)
+    n_agents = model.observation_space["team_obs"].shape[0]
+    scenario = args.scenario or f"obstacles-{n_agents}"
+    env = make_env(scenario)
+    problem = describe_mismatch(
+        model.observation_space, env.observation_space(env.possible_agents[0])
+    )
+    if problem:
+        raise CheckpointError(f"checkpoint {args.model} does not fit {scenario}: {problem}")
+    fit = dict(
+        episodes=args.episodes,
+        gather_obstacles=args.gather_obstacles,
+        rounds=args.rounds,
+        round_episodes=args.round_episodes,
+        round_obstacles=args.round_obstacles,
+        epochs=args.epochs,
+        seed=args.seed,
+    )
+    report = fit_veto_head(model, scenario, **fit)
+    flags = " ".join(
+        f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
+        for k, v in fit.items()
+    )
+    compact = {k: json.dumps(v, separators=(",", ":")) for k, v in settings.items()}
+    flags += "".join(f" --set {shlex.quote(f'{k}={v}')}" for k, v in compact.items())
+    where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
+    command = (
+        f"python -m sb3_mafcoa veto {portable(args.model)} --scenario {scenario} {flags} {where}"
+    )
+    if args.ship:
+        from sb3_mafcoa.ship import ship_vetoed
+
+        entry = ship_vetoed(args.model, args.ship, model, command, report, args.eval_episodes)
+        print(json.dumps(entry, indent=2))
+        return 0
+    from sb3_mafcoa.model_io import atomic_save
+
+    atomic_save(model, args.out)
+    record = {"command": command, "veto_head": model.policy.veto_head, "rounds": report}
+    atomic_write_json(record, Path(args.out).with_suffix(".json"))
+    print(
+        f"wrote {args.out} and {Path(args.out).with_suffix('.json')}: {args.model} with a "
+        f"fitted veto head {model.policy.veto_head}"
+    )
     return 0
 
 
@@ -461,6 +520,50 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--remove", action="store_true", help="write the copy without a mask")
     p.set_defaults(func=cmd_shield)
+
+    p = sub.add_parser(
+        "veto",
+        help="copy a checkpoint with a learned veto head (sb3_mafcoa.veto), fitted on its own "
+        "rollouts to the safety mask's obstacle part",
+    )
+    p.add_argument("model", help="checkpoint zip (without a veto head)")
+    p.add_argument(
+        "--out", help="zip to write (the policy's weights are unchanged), and a .json beside it"
+    )
+    p.add_argument(
+        "--ship",
+        metavar="NAME",
+        help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
+        "(MODEL must be a shipped checkpoint)",
+    )
+    p.add_argument("--scenario", help="the rows' scenario (default: obstacles-N for the model's N)")
+    p.add_argument(
+        "--episodes", type=int, default=1000, help="round 0's episodes per obstacle count"
+    )
+    p.add_argument(
+        "--gather-obstacles",
+        type=int,
+        nargs="+",
+        default=[24, 12],
+        help="round 0's obstacle counts",
+    )
+    p.add_argument("--rounds", type=int, default=2, help="refit rounds after round 0")
+    p.add_argument("--round-episodes", type=int, default=1000, help="episodes of each later round")
+    p.add_argument(
+        "--round-obstacles", type=int, default=12, help="obstacle count of the later rounds"
+    )
+    p.add_argument("--epochs", type=int, default=5, help="passes over the rows per fit")
+    p.add_argument(
+        "--seed", type=int, default=0, help="the head's initialisation and minibatch order"
+    )
+    p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="head setting, e.g. threshold=0.5 or net_arch=[128,128] (default: the head's defaults)",
+    )
+    p.set_defaults(func=cmd_veto)
     return parser
 
 

@@ -74,8 +74,8 @@ class MAFCOAPolicy(SafetyMaskMixin, MultiInputActorCriticPolicy):
     :param activation_fn: activation of the heads.
     :param features_extractor_class: the extractor (must expose ``actor_dim``).
     :param features_extractor_kwargs: keywords of the extractor.
-    :param kwargs: ``safety_mask`` (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`; off by default)
-        and the rest of :class:`~stable_baselines3.common.policies.ActorCriticPolicy`.
+    :param kwargs: ``safety_mask``, ``mask_loss_coef`` and ``veto_head``
+        (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`; all off by default) and the rest of :class:`~stable_baselines3.common.policies.ActorCriticPolicy`.
     """
 
     def __init__(
@@ -127,17 +127,14 @@ class MAFCOAPolicy(SafetyMaskMixin, MultiInputActorCriticPolicy):
         if self.training != mode:
             super().set_training_mode(mode)
 
-    def actor_latent(self, obs: PyTorchObs) -> Tensor:
-        """The actor head's output from the actor's features alone: ``predict`` (evaluation,
-        DAgger's student rollouts) skips the action attention network, which only the critic
-        reads. The actions are the same as through the full features (tested)."""
-        return self.mlp_extractor.forward_actor(self._actor_features(obs))
-
     def action_logits(self, obs: dict[str, Tensor]) -> Tensor:
         """Per-agent action logits ``(B, 5)`` (for tests and analysis)."""
         return self.action_net(self.actor_latent(obs))
 
     def _actor_features(self, obs: PyTorchObs) -> Tensor:
+        """The actor's features ``[h_s || h_o]`` alone: ``predict`` (evaluation, DAgger's student
+        rollouts) skips the action attention network, which only the critic reads. The actions
+        are the same as through the full features (tested)."""
         extractor = self.features_extractor
         if not hasattr(extractor, "actor_features"):
             return self.extract_features(obs)

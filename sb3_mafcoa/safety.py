@@ -52,6 +52,7 @@ from envs.formation.formation import ACTION_DIRECTIONS, DT, N_ACTIONS
 from envs.least_cost import LeastCostExpert
 from envs.observations import agent_batch
 from sb3_mafcoa.obs_utils import agent_index, own_rows
+from sb3_mafcoa.veto_net import VetoNet, validate_veto_head
 
 TEAMMATE_MODES = ("none", "velocity", "reach")
 SAFETY_MASK_DEFAULTS: dict[str, Any] = {
@@ -332,6 +333,13 @@ class SafetyMaskMixin(ActorCriticPolicy):
         vetoes, so that it stays safe without the mask (without it, PPO under the mask leaves the
         masked actions' logits free to drift: docs/experiments.md, P18g). Needs ``safety_mask``;
         0 (the default) adds nothing. It acts only in training; ``predict`` is unchanged.
+    :param veto_head: ``None`` (the default) or the settings of a learned veto head
+        (:data:`~sb3_mafcoa.veto_net.VETO_HEAD_DEFAULTS`): a small network on the actor's
+        features that flags the actions the mask's obstacle part would remove, fitted by
+        :func:`sb3_mafcoa.veto.fit_veto_head` (``python -m sb3_mafcoa veto``). Once fitted it
+        acts wherever the mask would (``predict``, PPO's rollouts and updates), inside the mask
+        if both are set; unfitted, those calls raise. It is a change to the paper's model
+        (docs/experiments.md, P23).
 
     The mixin also holds the other term PPO's loss can carry here, the KL divergence to a frozen
     copy of the policy (:meth:`set_anchor`; ``TrainConfig.anchor_kl_coef``): it is added in the
@@ -343,6 +351,7 @@ class SafetyMaskMixin(ActorCriticPolicy):
         *args: Any,
         safety_mask: dict[str, Any] | None = None,
         mask_loss_coef: float = 0.0,
+        veto_head: dict[str, Any] | None = None,
         **kwargs: Any,
     ):
         self.safety_mask = validate_safety_mask(safety_mask)
@@ -355,13 +364,71 @@ class SafetyMaskMixin(ActorCriticPolicy):
         #: copy is no submodule: it stays out of the state dict and of the checkpoints.
         self._anchor: tuple[ActorCriticPolicy, float] | None = None
         self._anchor_kl = _TermMean()
+        self.veto_head = validate_veto_head(veto_head)
         super().__init__(*args, **kwargs)
+        #: the learned veto head (:mod:`sb3_mafcoa.veto`), or ``None``. Built after SB3's
+        #: ``_build``, so that it is in the state dict (and the zip) but not in PPO's optimiser.
+        self.veto_net: VetoNet | None = None
+        if self.veto_head is not None:
+            self.attach_veto_head(self.veto_head)
+
+    def attach_veto_head(self, settings: dict[str, Any]) -> None:
+        """Give the policy a fresh, unfitted veto head of ``settings`` (validated), outside the
+        optimiser. A model's zip holds it only if ``model.policy_kwargs`` names it too, as
+        :func:`sb3_mafcoa.model_io.load_with_veto_head` does (``PPO.load`` builds the policy from
+        those keywords).
+
+        :raises ValueError: bad settings, or the policy has a fitted head already.
+        """
+        if self.veto_net is not None and bool(self.veto_net.fitted):
+            raise ValueError("the policy already holds a fitted veto head")
+        self.veto_head = validate_veto_head(settings)
+        assert self.veto_head is not None
+        self.veto_net = VetoNet(self.veto_input_dim, self.veto_head["net_arch"]).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data["safety_mask"] = self.safety_mask
         data["mask_loss_coef"] = self.mask_loss_coef
+        data["veto_head"] = self.veto_head
         return data
+
+    @property
+    def veto_input_dim(self) -> int:
+        """Width of the features the veto head reads: the actor's (``mlp_extractor.actor_dim``
+        where the actor reads a leading part of the features, as in MAFC-OA), else all."""
+        return int(getattr(self.mlp_extractor, "actor_dim", self.features_dim))
+
+    @property
+    def restricts_actions(self) -> bool:
+        """Whether ``predict`` and PPO act through a restriction: the mask or the veto head."""
+        return self.mask_acts or self.veto_net is not None
+
+    def _actor_features(self, obs: PyTorchObs) -> Tensor:
+        """The features the actor head reads (SB3's extractor path; MAFC-OA overrides it)."""
+        return super().extract_features(obs, self.pi_features_extractor)
+
+    def acting_keep(
+        self, obs: PyTorchObs, features: Tensor, mask_keep: Tensor | None = None
+    ) -> Tensor | None:
+        """The actions the policy may take ``(B, 5)``, or ``None`` where nothing restricts it:
+        the mask's (when it acts), narrowed by the veto head's (where that leaves an action).
+
+        :param obs: the observation batch.
+        :param features: the features of ``obs`` whose leading :attr:`veto_input_dim` columns
+            the veto head reads (the actor's or the full ones).
+        :param mask_keep: :meth:`safe_actions` of ``obs`` if already computed.
+        """
+        keep = None
+        if self.mask_acts:
+            keep = mask_keep if mask_keep is not None else self.safe_actions(obs)
+        if self.veto_net is None:
+            return keep
+        learned = self.veto_net.keep(features[..., : self.veto_input_dim], self.veto_head)
+        if keep is None:
+            return learned
+        both = keep & learned
+        return torch.where(both.any(dim=-1, keepdim=True), both, keep)
 
     def safe_actions(self, obs: PyTorchObs) -> Tensor | None:
         """The actions the mask keeps ``(B, 5)`` (also with ``acts: false``), or ``None``
@@ -373,34 +440,30 @@ class SafetyMaskMixin(ActorCriticPolicy):
         n_agents = self.observation_space["team_obs"].shape[0]
         return safe_actions(prepared, n_agents, **search_settings(self.safety_mask))
 
-    def masked_distribution(self, latent_pi: Tensor, obs: PyTorchObs) -> Distribution:
-        """The action distribution from the actor's latent, masked when the mask acts."""
-        if not self.mask_acts:
-            return self._get_action_dist_from_latent(latent_pi)
-        keep = self.safe_actions(obs)
-        assert keep is not None
-        return self._distribution(self.action_net(latent_pi), keep)
-
     def _distribution(self, logits: Tensor, keep: Tensor | None) -> Distribution:
-        """The action distribution of the unmasked ``logits``, ``keep`` applied if the mask acts."""
-        acting = mask_logits(logits, keep) if self.mask_acts else logits
+        """The action distribution of the unmasked ``logits``, restricted to ``keep`` if given
+        (:meth:`acting_keep`)."""
+        acting = logits if keep is None else mask_logits(logits, keep)
         return self.action_dist.proba_distribution(action_logits=acting)
 
     def actor_latent(self, obs: PyTorchObs) -> Tensor:
         """The actor head's output (SB3's ``get_distribution`` path)."""
-        features = super().extract_features(obs, self.pi_features_extractor)
-        return self.mlp_extractor.forward_actor(features)
+        return self.mlp_extractor.forward_actor(self._actor_features(obs))
 
     def get_distribution(self, obs: PyTorchObs) -> Distribution:
-        return self.masked_distribution(self.actor_latent(obs), obs)
+        features = self._actor_features(obs)
+        logits = self.action_net(self.mlp_extractor.forward_actor(features))
+        return self._distribution(logits, self.acting_keep(obs, features))
 
     def forward(
         self, obs: PyTorchObs, deterministic: bool = False
     ) -> tuple[Tensor, Tensor, Tensor]:
-        if not self.mask_acts:
+        if not self.restricts_actions:
             return super().forward(obs, deterministic)
-        latent_pi, latent_vf = self._latents(obs)
-        distribution = self.masked_distribution(latent_pi, obs)
+        features, latent_pi, latent_vf = self._latents(obs)
+        distribution = self._distribution(
+            self.action_net(latent_pi), self.acting_keep(obs, features)
+        )
         actions = distribution.get_actions(deterministic=deterministic)
         log_prob = distribution.log_prob(actions)
         return actions.reshape((-1, *self.action_space.shape)), self.value_net(latent_vf), log_prob
@@ -411,12 +474,12 @@ class SafetyMaskMixin(ActorCriticPolicy):
         """SB3's ``evaluate_actions`` under the mask. With ``mask_loss_coef`` > 0 the returned
         log-probabilities carry the mask term: PPO's ``loss.backward()`` adds its gradient
         (:class:`_AddLoss`), so SB3's PPO trains it without a copy of ``PPO.train``."""
-        if not self.mask_acts and self.mask_loss_coef == 0 and self._anchor is None:
+        if not self.restricts_actions and self.mask_loss_coef == 0 and self._anchor is None:
             return super().evaluate_actions(obs, actions)
-        latent_pi, latent_vf = self._latents(obs)
+        features, latent_pi, latent_vf = self._latents(obs)
         keep = self.safe_actions(obs)  # None without a mask
         logits = self.action_net(latent_pi)
-        distribution = self._distribution(logits, keep)
+        distribution = self._distribution(logits, self.acting_keep(obs, features, keep))
         log_prob = distribution.log_prob(actions)
         if self.mask_loss_coef > 0:
             assert keep is not None  # validate_mask_loss_coef: the term needs a mask
@@ -460,12 +523,15 @@ class SafetyMaskMixin(ActorCriticPolicy):
         """The mean mask term over the updates since the last call (``None`` if none ran)."""
         return self._mask_loss.pop()
 
-    def _latents(self, obs: PyTorchObs) -> tuple[Tensor, Tensor]:
+    def _latents(self, obs: PyTorchObs) -> tuple[Tensor, Tensor, Tensor]:
+        """The actor's features (or all, :meth:`acting_keep` takes the leading columns), the
+        actor's and the critic's latents."""
         features = self.extract_features(obs)
         if self.share_features_extractor:
-            return self.mlp_extractor(features)
+            return features, *self.mlp_extractor(features)
         pi_features, vf_features = features
         return (
+            pi_features,
             self.mlp_extractor.forward_actor(pi_features),
             self.mlp_extractor.forward_critic(vf_features),
         )

@@ -230,30 +230,68 @@ def ship_shielded(
     """
     from sb3_mafcoa.model_io import shield_checkpoint
 
-    source = Path(source)
+    entry = _shipped_source(source, name)
+    target = CHECKPOINT_DIR / f"{name}.zip"
+    model = shield_checkpoint(source, target, settings)
+    flags = " ".join(f"--set {k}={v}" for k, v in settings.items())
+    command = f"python -m sb3_mafcoa shield {portable(source)} --ship {name} {flags}".strip()
+    extra = {"safety_mask": model.policy.safety_mask}
+    return _ship_derived(source, name, entry, model, command, extra, episodes)
+
+
+def ship_vetoed(
+    source: str | Path, name: str, model: Any, command: str, report: list, episodes: int = 100
+) -> dict[str, Any]:
+    """Ship ``model`` (a shipped checkpoint ``source`` with its veto head fitted by
+    :func:`sb3_mafcoa.veto.fit_veto_head`) as ``checkpoints/<name>.zip``; its manifest entry
+    holds ``source``'s commands, then ``command``, the fit's figures per round (``report``) and
+    its own evaluations on ``source``'s evaluation env.
+
+    :raises ValueError: ``source`` is not a shipped checkpoint, or ``name`` is ``source``'s own.
+    """
+    from sb3_mafcoa.model_io import atomic_save
+
+    entry = _shipped_source(source, name)
+    atomic_save(model, CHECKPOINT_DIR / f"{name}.zip")
+    extra = {"veto_head": model.policy.veto_head, "veto_fit": report}
+    return _ship_derived(source, name, entry, model, command, extra, episodes)
+
+
+def _shipped_source(source: str | Path, name: str) -> dict[str, Any]:
     entry = shipped_entry(source)
     if entry is None:
         raise ValueError(f"{source} is not a shipped checkpoint (sb3_mafcoa/checkpoints/*.zip)")
-    if name == source.stem:
-        raise ValueError(f"--ship {name}: give the shielded copy its own name")
-    target = CHECKPOINT_DIR / f"{name}.zip"
-    model = shield_checkpoint(source, target, settings)
+    if name == Path(source).stem:
+        raise ValueError(f"--ship {name}: give the derived copy its own name")
+    return entry
+
+
+def _ship_derived(
+    source: str | Path,
+    name: str,
+    entry: dict[str, Any],
+    model: Any,
+    command: str,
+    extra: dict[str, Any],
+    episodes: int,
+) -> dict[str, Any]:
+    """The manifest entry of ``model``, written as ``checkpoints/<name>.zip`` from the shipped
+    ``source`` (manifest ``entry``) by ``command``: the source's budget and commands, ``extra``,
+    and evaluations on the source's evaluation env."""
     scenario, eval_env = entry["test"]["scenario"], entry["test"]["env_kwargs"]
     full, _ = evaluate(model, scenario, episodes, 1000, **eval_env)
     small, _ = evaluate(model, scenario, TEST_EPISODES, TEST_SEED, **eval_env)
-    flags = " ".join(f"--set {k}={v}" for k, v in settings.items())
-    command = f"python -m sb3_mafcoa shield {portable(source)} --ship {name} {flags}".strip()
-    shielded = {
+    derived = {
         **{
             k: entry.get(k)
             for k in ("agent_steps", "train_wall_s", "imitation_agent_steps", "imitation_wall_s")
         },
-        "file": target.name,
+        "file": f"{name}.zip",
         "from": portable(source),
         "command": command,
         "commands": list(entry.get("commands") or [entry["command"]]) + [command],
-        "safety_mask": model.policy.safety_mask,
+        **extra,
         "evaluation": asdict(full),
         "test": {**entry["test"], "success_rate": small.success_rate},
     }
-    return _record(name, shielded)
+    return _record(name, derived)

@@ -509,6 +509,11 @@ def load_policy_weights(policy: ActorCriticPolicy, checkpoint: str | Path) -> No
     _, params, _ = load_from_zip_file(checkpoint, device="cpu")
     source = params["policy"]
     target = policy.state_dict()
+    if any(k.startswith("veto_net.") for k in source) and getattr(policy, "veto_net", None) is None:
+        raise ConfigError(
+            f"init_from {checkpoint}: it holds a learned veto head (sb3_mafcoa.veto), which this "
+            "run's policy has not; start from the checkpoint the head was fitted to instead"
+        )
     appended = getattr(policy.features_extractor, "appended_inputs", list)()
     if appended:
         source = _with_zero_input_columns(source, target, appended)

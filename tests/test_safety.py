@@ -443,7 +443,7 @@ def test_mask_loss_coef_adds_the_term_to_ppos_gradient(shielded, acts):
     def term(policy):
         keep = masked.policy.safe_actions(obs)
         assert (~keep).any()  # the term is not zero on these states
-        return coef * unsafe_mass_loss(policy.action_net(policy._latents(obs)[0]), keep)
+        return coef * unsafe_mass_loss(policy.action_net(policy._latents(obs)[1]), keep)
 
     log_prob, with_term = grads(trained)
     reference_log_prob, by_hand = grads(reference, term)

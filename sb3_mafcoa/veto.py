@@ -1,0 +1,250 @@
+"""Fit a policy's learned veto head to the safety mask's obstacle part (docs/experiments.md, P23).
+
+    python -m sb3_mafcoa veto sb3_mafcoa/checkpoints/mafcoa_obstacles-6.zip --out logs/veto/mafcoa_obstacles-6.zip
+
+The policy's weights stay as they are; only its :class:`~sb3_mafcoa.veto_net.VetoNet` is fitted,
+on the actor's frozen features (P22 found that they hold the rule: AUC 0.9986 on new scenes).
+The labels are the removals of the hand-written obstacle part
+(:func:`~sb3_mafcoa.safety.safe_actions`, ``veto_head.labels``), computed from each row's own
+observation. The rows are the policy's own states, DAgger-style:
+
+* round 0 plays ``episodes`` deterministic episodes at each of ``gather_obstacles`` (denser
+  scenes than the task's give more of the rule's removals: 8x at 24 obstacles, P22) with the
+  policy as it acts without the head, and fits the head;
+* each later round plays ``round_episodes`` at ``round_obstacles`` with the policy behind the
+  current head, adds those rows and refits the head from scratch.
+
+Episode seeds count up from ``first_seed`` (50000, apart from every evaluation set in the docs).
+The class-balanced binary cross-entropy is written here rather than taken from a library:
+``torch.nn.BCEWithLogitsLoss`` with ``pos_weight`` is the loss; the loop around it is ten lines.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.preprocessing import preprocess_obs
+from torch import nn
+
+from envs.scenarios import make_env, scenario_config
+from sb3_mafcoa.evaluation import run_episodes_batched
+from sb3_mafcoa.safety import SafetyMaskMixin, safe_actions, safety_mask_for_env
+from sb3_mafcoa.veto_net import VetoNet
+
+FIRST_SEED = 50000
+
+
+def _say(line: str) -> None:
+    print(line, flush=True)
+
+
+@dataclass
+class VetoRows:
+    """The rows a head is fitted on: actor features, the rule's removals, the policy's choice."""
+
+    features: list[np.ndarray] = field(default_factory=list)
+    removed: list[np.ndarray] = field(default_factory=list)
+    chosen: list[np.ndarray] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return sum(len(f) for f in self.features)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.concatenate(self.features), np.concatenate(self.removed)
+
+
+class _Recorder:
+    """A ``predict`` for :func:`run_episodes_batched` that acts as ``policy`` does (the veto
+    head only once fitted) and keeps each row's features, labels and the policy's choice."""
+
+    def __init__(self, policy: SafetyMaskMixin, labels: dict[str, Any], rows: VetoRows) -> None:
+        self.policy, self.labels, self.rows = policy, labels, rows
+        self.n_agents = policy.observation_space["team_obs"].shape[0]
+
+    @torch.no_grad()
+    def predict(
+        self,
+        observation: dict[str, np.ndarray],
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
+        policy = self.policy
+        obs, _ = policy.obs_to_tensor(observation)
+        features = policy._actor_features(obs)
+        logits = policy.action_net(policy.mlp_extractor.forward_actor(features))
+        prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
+        assert policy.veto_net is not None
+        if bool(policy.veto_net.fitted):
+            keep = policy.acting_keep(obs, features)
+        else:
+            keep = policy.safe_actions(obs) if policy.mask_acts else None
+        actions = policy._distribution(logits, keep).get_actions(deterministic=deterministic)
+        self.rows.features.append(features[:, : policy.veto_input_dim].cpu().numpy())
+        self.rows.removed.append(
+            ~safe_actions(prepared, self.n_agents, **self.labels).cpu().numpy()
+        )
+        self.rows.chosen.append(actions.cpu().numpy())
+        return actions.cpu().numpy(), None
+
+
+def fit_net(
+    net: VetoNet,
+    features: np.ndarray,
+    removed: np.ndarray,
+    epochs: int = 5,
+    seed: int = 0,
+    lr: float = 1e-3,
+    batch_size: int = 4096,
+) -> float:
+    """Fit ``net`` from fresh weights (drawn from ``seed``) to the removal bits ``removed``:
+    class-balanced binary cross-entropy per action, Adam, ``epochs`` passes in minibatches.
+    Sets its standardisation and ``fitted``; returns the last epoch's mean loss.
+
+    :raises ValueError: no rows, mismatched shapes, or no removal among the rows.
+    """
+    if len(features) == 0 or len(features) != len(removed):
+        raise ValueError(f"fit_net: {len(features)} feature rows for {len(removed)} label rows")
+    if not removed.any():
+        raise ValueError("fit_net: the rule removes no action on these rows; nothing to learn")
+    if epochs < 1 or batch_size < 1:
+        raise ValueError(f"fit_net: epochs={epochs}, batch_size={batch_size}: must be >= 1")
+    device = net.mean.device
+    net.reset(seed)
+    x = torch.as_tensor(features, dtype=torch.float32, device=device)
+    y = torch.as_tensor(removed, dtype=torch.float32, device=device)
+    net.mean.copy_(x.mean(0))
+    net.std.copy_(x.std(0) + 1e-6)
+    positive = y.mean(0).clamp(min=1e-6)
+    loss_fn = nn.BCEWithLogitsLoss(pos_weight=(1 - positive) / positive)
+    optimizer = torch.optim.Adam(net.mlp.parameters(), lr=lr)
+    order = np.random.default_rng(seed)
+    net.train()
+    epoch_loss = float("nan")
+    for _ in range(epochs):
+        total = 0.0
+        batches = np.array_split(order.permutation(len(x)), max(1, len(x) // batch_size))
+        for idx in batches:
+            index = torch.as_tensor(idx, device=device)
+            optimizer.zero_grad()
+            loss = loss_fn(net(x[index]), y[index])
+            loss.backward()
+            optimizer.step()
+            total += float(loss.detach())
+        epoch_loss = total / len(batches)
+    net.eval()
+    net.fitted.fill_(True)
+    return epoch_loss
+
+
+def gather(
+    model: PPO, scenario: str, n_obstacles: int, first_seed: int, episodes: int, rows: VetoRows
+) -> list:
+    """Play ``episodes`` deterministic episodes of ``scenario`` at ``n_obstacles`` (seeds from
+    ``first_seed``) with ``model``'s policy, adding every row to ``rows``; the results."""
+    policy = model.policy
+    labels = policy.veto_head["labels"]
+    recorder = _Recorder(policy, labels, rows)
+    return run_episodes_batched(
+        lambda: make_env(scenario, n_obstacles=n_obstacles), recorder, first_seed, episodes
+    )
+
+
+def fit_veto_head(
+    model: PPO,
+    scenario: str,
+    episodes: int = 1000,
+    gather_obstacles: Sequence[int] = (24, 12),
+    rounds: int = 2,
+    round_episodes: int = 1000,
+    round_obstacles: int = 12,
+    epochs: int = 5,
+    seed: int = 0,
+    first_seed: int = FIRST_SEED,
+    log: Callable[[str], None] | None = _say,
+) -> list[dict[str, Any]]:
+    """Fit ``model``'s veto head (module docstring); one dict of figures per round.
+
+    :param model: a PPO whose policy was built with ``veto_head`` settings.
+    :param scenario: the scenario whose env the rows come from (its team size must be the
+        policy's).
+    :param episodes: round 0's episodes at each of ``gather_obstacles``.
+    :param gather_obstacles: obstacle counts of round 0.
+    :param rounds: refit rounds after round 0.
+    :param round_episodes: episodes of each later round.
+    :param round_obstacles: obstacle count of the later rounds.
+    :param epochs: passes over the rows per fit.
+    :param seed: the head's initialisation and minibatch order.
+    :param first_seed: the first episode seed.
+    :param log: where progress lines go (``None``: nowhere).
+    :raises ValueError: no head to fit, a team-size mismatch, a label rule that contradicts the
+        env, or a count out of range.
+    """
+    policy = model.policy
+    if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
+        raise ValueError(
+            "fit_veto_head: the policy has no veto head; build or load it with "
+            "policy_kwargs={'veto_head': {}} (python -m sb3_mafcoa veto does)"
+        )
+    config = scenario_config(scenario)
+    n_agents = policy.observation_space["team_obs"].shape[0]
+    if config.n_agents != n_agents:
+        raise ValueError(
+            f"fit_veto_head: scenario {scenario!r} has {config.n_agents} agents, "
+            f"the policy was trained for {n_agents}"
+        )
+    safety_mask_for_env(policy.veto_head["labels"], config, "veto_head.labels")
+    counts = {"episodes": episodes, "round_episodes": round_episodes, "epochs": epochs}
+    for name, value in counts.items():
+        if value < 1:
+            raise ValueError(f"fit_veto_head: {name}={value}: must be >= 1")
+    if rounds < 0 or not gather_obstacles or any(k < 1 for k in gather_obstacles):
+        raise ValueError(
+            f"fit_veto_head: rounds={rounds}, gather_obstacles={list(gather_obstacles)}: "
+            "need rounds >= 0 and at least one obstacle count >= 1"
+        )
+    say = log or (lambda _: None)
+    policy.set_training_mode(False)
+    rows, next_seed, report = VetoRows(), first_seed, []
+    plan = [[(k, episodes) for k in gather_obstacles]]
+    plan += [[(round_obstacles, round_episodes)] for _ in range(rounds)]
+    for k, batches in enumerate(plan):
+        start, before = time.perf_counter(), len(rows)
+        wins = 0
+        for n_obstacles, count in batches:
+            results = gather(model, scenario, n_obstacles, next_seed, count, rows)
+            wins += sum(r.success for r in results)
+            say(
+                f"veto round {k}: {count} episodes at {n_obstacles} obstacles from seed "
+                f"{next_seed}: success {np.mean([r.success for r in results]):.3f}, "
+                f"{len(rows) - before} rows so far this round"
+            )
+            next_seed += count
+        gather_s = time.perf_counter() - start
+        features, removed = rows.arrays()
+        loss = fit_net(policy.veto_net, features, removed, epochs, seed)
+        entry = {
+            "round": k,
+            "episodes": sum(c for _, c in batches),
+            "obstacles": [n for n, _ in batches],
+            "rollout_success": wins / sum(c for _, c in batches),
+            "new_rows": len(rows) - before,
+            "rows": len(rows),
+            "removed_share": float(removed.mean()),
+            "fit_loss": loss,
+            "gather_s": round(gather_s, 1),
+            "fit_s": round(time.perf_counter() - start - gather_s, 1),
+        }
+        report.append(entry)
+        say(
+            f"veto round {k}: fitted on {entry['rows']:,} rows ({entry['removed_share']:.2%} of "
+            f"the actions removed), loss {loss:.4f}, {entry['gather_s']} s rollouts, "
+            f"{entry['fit_s']} s fit"
+        )
+    return report

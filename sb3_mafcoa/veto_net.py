@@ -1,0 +1,118 @@
+"""The learned veto head's network and settings (docs/experiments.md, P22-P23).
+
+A policy with ``policy_kwargs={"veto_head": {...}}`` holds a :class:`VetoNet`: standardised
+actor features -> an MLP -> one logit per action, the probability that the safety mask's
+obstacle part (:func:`sb3_mafcoa.safety.safe_actions` with ``teammates: none``) removes it. The
+actions it flags (probability above ``threshold``) are taken out of the policy's choice, all
+kept where it flags every one. It reads only the agent's own features, so the restricted
+communication is kept, and no hand-written code runs at decision time; it is fitted to the
+hand-written rule's removals by :mod:`sb3_mafcoa.veto`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from envs.formation.formation import N_ACTIONS
+
+VETO_HEAD_DEFAULTS: dict[str, Any] = {
+    "net_arch": [128, 128],
+    "threshold": 0.5,
+    # the mask settings whose removals are the labels (safety.SAFETY_MASK_DEFAULTS's keys)
+    "labels": {"teammates": "none"},
+}
+VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
+
+
+def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The veto head's settings with defaults filled in, or ``None`` for no head.
+
+    :param settings: any subset of :data:`VETO_HEAD_DEFAULTS`'s keys (``{}`` for the defaults).
+    :raises ValueError: naming an unknown key or a value out of range.
+    """
+    if settings is None:
+        return None
+    if not isinstance(settings, dict):
+        raise ValueError(f"veto_head={settings!r}: need a dict of settings or None")
+    unknown = set(settings) - VETO_HEAD_KEYS
+    if unknown:
+        raise ValueError(
+            f"veto_head: unknown key(s) {sorted(unknown)}; known: {sorted(VETO_HEAD_KEYS)}"
+        )
+    out = {**VETO_HEAD_DEFAULTS, **settings}
+    arch = out["net_arch"]
+    if not (
+        isinstance(arch, (list, tuple))
+        and all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in arch)
+    ):
+        raise ValueError(f"veto_head.net_arch={arch!r}: need a list of positive integers")
+    out["net_arch"] = list(arch)
+    threshold = out["threshold"]
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
+        raise ValueError(f"veto_head.threshold={threshold!r}: need a number in (0, 1)")
+    if not 0 < threshold < 1:
+        raise ValueError(f"veto_head.threshold={threshold!r}: need a number in (0, 1)")
+    out["threshold"] = float(threshold)
+    from sb3_mafcoa.safety import validate_safety_mask  # safety imports this module
+
+    labels = out["labels"]
+    if not isinstance(labels, dict) or "acts" in labels:
+        raise ValueError(
+            f"veto_head.labels={labels!r}: need a dict of safety-mask settings (without 'acts')"
+        )
+    try:
+        out["labels"] = {k: v for k, v in validate_safety_mask(labels).items() if k != "acts"}
+    except ValueError as exc:
+        raise ValueError("veto_head.labels: " + str(exc)) from exc
+    return out
+
+
+class VetoNet(nn.Module):
+    """Standardised features -> MLP (ReLU) -> ``N_ACTIONS`` veto logits.
+
+    The standardisation (``mean``, ``std``) and ``fitted`` are buffers, saved with the weights;
+    :meth:`keep` refuses to act before a fit has set ``fitted``.
+
+    :param in_dim: width of the features read.
+    :param net_arch: hidden layer sizes.
+    """
+
+    def __init__(self, in_dim: int, net_arch: list[int]) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(in_dim))
+        self.register_buffer("std", torch.ones(in_dim))
+        self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
+        layers: list[nn.Module] = []
+        for size in net_arch:
+            layers += [nn.Linear(in_dim, size), nn.ReLU()]
+            in_dim = size
+        self.mlp = nn.Sequential(*layers, nn.Linear(in_dim, N_ACTIONS))
+
+    def forward(self, features: Tensor) -> Tensor:
+        return self.mlp((features - self.mean) / self.std)
+
+    def reset(self, seed: int) -> None:
+        """Fresh weights drawn from ``seed`` (PyTorch's default initialisation), unfitted."""
+        generator_state = torch.random.get_rng_state()
+        torch.manual_seed(seed)
+        for module in self.mlp:
+            if isinstance(module, nn.Linear):
+                module.reset_parameters()
+        torch.random.set_rng_state(generator_state)
+        self.fitted.fill_(False)
+
+    def keep(self, features: Tensor, settings: dict[str, Any]) -> Tensor:
+        """The actions not flagged ``(B, N_ACTIONS)`` (all where every one is flagged).
+
+        :raises RuntimeError: the head has not been fitted.
+        """
+        if not bool(self.fitted):
+            raise RuntimeError(
+                "the policy's veto_head is not fitted: fit it with sb3_mafcoa.veto.fit_veto_head "
+                "(python -m sb3_mafcoa veto) before acting, or load the policy without it"
+            )
+        flagged = torch.sigmoid(self(features)) > settings["threshold"]
+        return ~flagged | flagged.all(dim=-1, keepdim=True)

@@ -1,0 +1,244 @@
+"""The learned veto head (sb3_mafcoa.veto_net, sb3_mafcoa.veto): settings, fitting, its place in
+the policy (predict, PPO's paths, save and load) and the ``veto`` command."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.preprocessing import preprocess_obs
+from stable_baselines3.common.utils import obs_as_tensor
+
+from envs.scenarios import make_env
+from sb3_mafcoa.cli import main as cli_main
+from sb3_mafcoa.evaluation import run_episodes_batched, stack_observations
+from sb3_mafcoa.model_io import load_with_veto_head
+from sb3_mafcoa.pretrained import pretrained_path
+from sb3_mafcoa.safety import safe_actions
+from sb3_mafcoa.veto import VetoRows, _Recorder, fit_net, fit_veto_head, gather
+from sb3_mafcoa.veto_net import VETO_HEAD_DEFAULTS, VetoNet, validate_veto_head
+from tests.helpers import tiny_ppo
+
+SOURCE = pretrained_path("mafcoa", "obstacles-3")
+TINY = dict(episodes=4, gather_obstacles=(24,), rounds=1, round_episodes=3, epochs=2)
+
+
+@pytest.fixture(scope="module")
+def vetoed():
+    """The shipped 3-agent MAFC-OA with a head fitted on a few episodes, and its fit report."""
+    model = load_with_veto_head(SOURCE, {})
+    report = fit_veto_head(model, "obstacles-3", log=None, **TINY)
+    return model, report
+
+
+def _rows(model, seed=7, episodes=2, n_obstacles=24):
+    rows = VetoRows()
+    gather(model, "obstacles-3", n_obstacles, seed, episodes, rows)
+    return rows
+
+
+def test_settings_are_validated():
+    out = validate_veto_head({})
+    assert out["net_arch"] == VETO_HEAD_DEFAULTS["net_arch"] and out["threshold"] == 0.5
+    assert out["labels"]["teammates"] == "none" and out["labels"]["lookahead"] == 6
+    assert validate_veto_head(None) is None
+    for bad, match in [
+        ({"treshold": 0.5}, "unknown key"),
+        ({"threshold": 1.0}, "threshold"),
+        ({"threshold": True}, "threshold"),
+        ({"net_arch": [128, 0]}, "net_arch"),
+        ({"net_arch": "128"}, "net_arch"),
+        ({"labels": {"lookahed": 6}}, "veto_head.labels"),
+        ({"labels": {"acts": False}}, "veto_head.labels"),
+        ("on", "need a dict"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            validate_veto_head(bad)
+
+
+def test_fit_net_learns_a_rule_deterministically():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(4000, 8)).astype(np.float32)
+    y = np.zeros((4000, 5), dtype=bool)
+    y[:, 0] = x[:, 0] > 0.5  # action 0 removed when feature 0 is large
+    y[:, 3] = x[:, 1] + x[:, 2] < -1
+    nets = [VetoNet(8, [32]) for _ in range(2)]
+    for net in nets:
+        fit_net(net, x, y, epochs=30, seed=3, batch_size=256)
+    for a, b in zip(nets[0].state_dict().values(), nets[1].state_dict().values()):
+        assert torch.equal(a, b)  # same seed, same head
+    test = rng.normal(size=(2000, 8)).astype(np.float32)
+    truth = np.zeros((2000, 5), dtype=bool)
+    truth[:, 0] = test[:, 0] > 0.5
+    truth[:, 3] = test[:, 1] + test[:, 2] < -1
+    with torch.no_grad():
+        keep = nets[0].keep(torch.as_tensor(test), {"threshold": 0.5}).numpy()
+    assert (keep == ~truth).mean() > 0.97
+    with pytest.raises(ValueError, match="removes no action"):
+        fit_net(VetoNet(8, [4]), x, np.zeros_like(y))
+
+
+def test_an_unfitted_head_refuses_to_act():
+    model = load_with_veto_head(SOURCE, {})
+    env = make_env("obstacles-3", n_obstacles=6)
+    observations, _ = env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="veto_head is not fitted"):
+        model.predict(stack_observations(observations, env.agents), deterministic=True)
+
+
+def test_fit_report_and_labels(vetoed):
+    model, report = vetoed
+    assert [r["round"] for r in report] == [0, 1]
+    assert report[0]["obstacles"] == [24] and report[1]["obstacles"] == [12]
+    assert report[1]["rows"] == report[0]["rows"] + report[1]["new_rows"]
+    assert 0 < report[0]["removed_share"] < 0.5
+    assert bool(model.policy.veto_net.fitted)
+    # the recorded labels are the hand-written obstacle part's removals on the recorded rows
+    rows = VetoRows()
+    policy = model.policy
+    kept_obs = []
+
+    class Spy:
+        def predict(self, observation, deterministic=True):
+            kept_obs.append(observation)
+            return recorder.predict(observation, deterministic=deterministic)
+
+    recorder = _Recorder(policy, policy.veto_head["labels"], rows)
+    run_episodes_batched(lambda: make_env("obstacles-3", n_obstacles=24), Spy(), 11, 1)
+    batch = {k: np.concatenate([o[k] for o in kept_obs]) for k in kept_obs[0]}
+    prepared = preprocess_obs(
+        obs_as_tensor(batch, "cpu"), policy.observation_space, normalize_images=False
+    )
+    expected = ~safe_actions(prepared, 3, teammates="none").numpy()
+    np.testing.assert_array_equal(np.concatenate(rows.removed), expected)
+    assert expected.any()
+
+
+def test_a_fitted_head_acts_in_predict_and_in_ppos_paths(vetoed):
+    model, _ = vetoed
+    policy = model.policy
+    plain = PPO.load(SOURCE, device="cpu")
+    rows = _rows(model, seed=21, episodes=2)
+    assert len(rows) > 0
+    # replay the visited states: where the head flags the plain choice, predict avoids it
+
+    env = make_env("obstacles-3", n_obstacles=24)
+    batches = []
+    for seed in range(40, 46):
+        observations, _ = env.reset(seed=seed)
+        for _ in range(30):
+            batch = stack_observations(observations, env.agents)
+            batches.append(batch)
+            actions, _ = plain.predict(batch, deterministic=True)
+            observations, *_ = env.step({a: int(actions[i]) for i, a in enumerate(env.agents)})
+            if not env.agents:
+                break
+    batch = {k: np.concatenate([b[k] for b in batches]) for k in batches[0]}
+    obs = obs_as_tensor(batch, "cpu")
+    with torch.no_grad():
+        features = policy._actor_features(obs)
+        keep = policy.acting_keep(obs, features)
+    assert keep is not None and (~keep).any()
+    assert keep.any(dim=-1).all()
+    vetoed_actions, _ = model.predict(batch, deterministic=True)
+    plain_actions, _ = plain.predict(batch, deterministic=True)
+    index = np.arange(len(vetoed_actions))
+    assert keep[index, vetoed_actions].all()
+    free = keep[index, plain_actions].numpy()
+    np.testing.assert_array_equal(vetoed_actions[free], plain_actions[free])
+    assert (vetoed_actions != plain_actions).any()
+    # PPO's rollout (forward) and update (evaluate_actions) paths act within the same actions
+    torch.manual_seed(0)
+    with torch.no_grad():
+        actions, _, log_prob = policy(obs)
+        _, log_again, _ = policy.evaluate_actions(obs, actions)
+    assert keep[index, actions.numpy()].all()
+    torch.testing.assert_close(log_prob, log_again)
+
+
+def test_the_head_is_saved_and_loaded(vetoed, tmp_path):
+    model, _ = vetoed
+    path = tmp_path / "vetoed.zip"
+    model.save(path)
+    loaded = PPO.load(path, device="cpu")
+    assert loaded.policy.veto_head == model.policy.veto_head
+    for (name, a), b in zip(
+        model.policy.veto_net.state_dict().items(), loaded.policy.veto_net.state_dict().values()
+    ):
+        assert torch.equal(a, b), name
+    rows = _rows(model, seed=3, episodes=1)
+    again = _rows(loaded, seed=3, episodes=1)
+    np.testing.assert_array_equal(np.concatenate(rows.chosen), np.concatenate(again.chosen))
+
+
+def test_ppo_trains_under_the_head_and_leaves_it_alone():
+    model = tiny_ppo("obstacles-3", seed=2)
+    model.policy.attach_veto_head({"net_arch": [16]})  # not saved: policy_kwargs are the same
+    fit_veto_head(model, "obstacles-3", log=None, **TINY)
+    optimised = {id(p) for group in model.policy.optimizer.param_groups for p in group["params"]}
+    assert not any(id(p) in optimised for p in model.policy.veto_net.parameters())
+    head = {k: v.clone() for k, v in model.policy.veto_net.state_dict().items()}
+    actor = [p.detach().clone() for p in model.policy.action_net.parameters()]
+    model.learn(16 * 6)
+    for name, value in model.policy.veto_net.state_dict().items():
+        assert torch.equal(value, head[name]), name
+    assert any(not torch.equal(a, p) for a, p in zip(actor, model.policy.action_net.parameters()))
+    with pytest.raises(ValueError, match="already holds a fitted veto head"):
+        model.policy.attach_veto_head({})
+
+
+def test_fit_veto_head_refuses_bad_input():
+    plain = PPO.load(SOURCE, device="cpu")
+    with pytest.raises(ValueError, match="no veto head"):
+        fit_veto_head(plain, "obstacles-3", log=None, **TINY)
+    model = load_with_veto_head(SOURCE, {})
+    with pytest.raises(ValueError, match="has 6 agents, the policy was trained for 3"):
+        fit_veto_head(model, "obstacles-6", log=None, **TINY)
+    with pytest.raises(ValueError, match="episodes=0"):
+        fit_veto_head(model, "obstacles-3", log=None, **{**TINY, "episodes": 0})
+    with pytest.raises(ValueError, match="veto_head.labels.agent_radius"):
+        bad = load_with_veto_head(SOURCE, {"labels": {"agent_radius": 0.2}})
+        fit_veto_head(bad, "obstacles-3", log=None, **TINY)
+
+
+def test_veto_cli(vetoed, tmp_path, capsys):
+    model, _ = vetoed
+    source = str(SOURCE)
+    out = tmp_path / "v.zip"
+    assert cli_main(["veto", source]) == 2
+    assert "exactly one of --out and --ship" in capsys.readouterr().err
+    assert cli_main(["veto", source, "--out", str(out), "--set", "threshold=2"]) == 2
+    assert "veto_head.threshold=2" in capsys.readouterr().err
+    args = ["--episodes", "3", "--gather-obstacles", "24", "--rounds", "0", "--epochs", "1"]
+    assert cli_main(["veto", source, "--out", str(out), *args, "--set", "threshold=0.4"]) == 0
+    captured = capsys.readouterr()
+    assert "veto round 0: fitted on" in captured.out
+    record = json.loads(out.with_suffix(".json").read_text())
+    assert record["veto_head"]["threshold"] == 0.4 and len(record["rounds"]) == 1
+    assert "--set threshold=0.4 --out" in record["command"]
+    assert PPO.load(out, device="cpu").policy.veto_head["threshold"] == 0.4
+    assert cli_main(["veto", str(out), "--out", str(tmp_path / "w.zip"), *args]) == 2
+    assert "already holds a veto head" in capsys.readouterr().err
+    six = str(pretrained_path("mafcoa", "obstacles-6"))
+    assert cli_main(["veto", six, "--out", str(out), "--scenario", "obstacles-3", *args]) == 2
+    assert "does not fit obstacles-3" in capsys.readouterr().err
+    corrupt = tmp_path / "corrupt.zip"
+    corrupt.write_bytes(b"not a zip")
+    assert cli_main(["veto", str(corrupt), "--out", str(out), *args]) == 2
+    assert (
+        cli_main(["evaluate", "--model", str(out), "--scenario", "obstacles-3", "--episodes", "1"])
+        == 0
+    )
+    assert "acts through a learned veto head" in capsys.readouterr().err
+
+
+def test_a_vetoed_checkpoint_cannot_start_a_run_without_its_head(vetoed, tmp_path):
+    from sb3_mafcoa.config import ConfigError
+    from sb3_mafcoa.training import load_policy_weights
+
+    model, _ = vetoed
+    path = tmp_path / "vetoed.zip"
+    model.save(path)
+    with pytest.raises(ConfigError, match="holds a learned veto head"):
+        load_policy_weights(PPO.load(SOURCE, device="cpu").policy, path)
