@@ -246,6 +246,10 @@ def cmd_veto(args: argparse.Namespace) -> int:
     if (args.out is None) == (args.ship is None):
         raise ConfigError("veto: give exactly one of --out and --ship")
     settings = _key_values(args.set, "--set")
+    if args.ship:  # before the fit: a wrong source or name fails at once
+        from sb3_mafcoa.ship import shipped_source
+
+        shipped_source(args.model, args.ship)
     model = load_with_veto_head(args.model, settings)
     n_agents = model.observation_space["team_obs"].shape[0]
     scenario = args.scenario or f"obstacles-{n_agents}"

@@ -230,7 +230,7 @@ def ship_shielded(
     """
     from sb3_mafcoa.model_io import shield_checkpoint
 
-    entry = _shipped_source(source, name)
+    entry = shipped_source(source, name)
     target = CHECKPOINT_DIR / f"{name}.zip"
     model = shield_checkpoint(source, target, settings)
     flags = " ".join(f"--set {k}={v}" for k, v in settings.items())
@@ -251,13 +251,17 @@ def ship_vetoed(
     """
     from sb3_mafcoa.model_io import atomic_save
 
-    entry = _shipped_source(source, name)
+    entry = shipped_source(source, name)
     atomic_save(model, CHECKPOINT_DIR / f"{name}.zip")
     extra = {"veto_head": model.policy.veto_head, "veto_fit": report}
     return _ship_derived(source, name, entry, model, command, extra, episodes)
 
 
-def _shipped_source(source: str | Path, name: str) -> dict[str, Any]:
+def shipped_source(source: str | Path, name: str) -> dict[str, Any]:
+    """The manifest entry of the shipped ``source`` a derived copy ``name`` is made from.
+
+    :raises ValueError: ``source`` is not a shipped checkpoint, or ``name`` is ``source``'s own.
+    """
     entry = shipped_entry(source)
     if entry is None:
         raise ValueError(f"{source} is not a shipped checkpoint (sb3_mafcoa/checkpoints/*.zip)")

@@ -242,3 +242,36 @@ def test_a_vetoed_checkpoint_cannot_start_a_run_without_its_head(vetoed, tmp_pat
     model.save(path)
     with pytest.raises(ConfigError, match="holds a learned veto head"):
         load_policy_weights(PPO.load(SOURCE, device="cpu").policy, path)
+
+
+def test_veto_ship_writes_the_zip_and_a_manifest_entry(tmp_path, monkeypatch, capsys):
+    import shutil
+
+    import sb3_mafcoa.ship as ship_module
+
+    folder = tmp_path / "checkpoints"
+    folder.mkdir()
+    shutil.copy(SOURCE, folder)
+    shutil.copy(SOURCE.parent / "MANIFEST.json", folder)
+    monkeypatch.setattr(ship_module, "CHECKPOINT_DIR", folder)
+    source = folder / SOURCE.name
+    args = ["--episodes", "3", "--gather-obstacles", "24", "--rounds", "0", "--epochs", "1"]
+    name = "mafcoa-veto_obstacles-3"
+    flags = [*args, "--eval-episodes", "2", "--ship", name]
+    assert cli_main(["veto", str(source), *flags]) == 0
+    manifest = json.loads((folder / "MANIFEST.json").read_text())
+    entry = manifest[name]
+    assert entry["file"] == f"{name}.zip" and entry["evaluation"]["episodes"] == 2
+    assert entry["command"].endswith(f"--ship {name}") and entry["commands"][-1] == entry["command"]
+    assert entry["commands"][:-1] == manifest["mafcoa_obstacles-3"]["commands"]
+    assert entry["veto_fit"][0]["round"] == 0 and entry["veto_head"]["threshold"] == 0.5
+    assert PPO.load(folder / f"{name}.zip", device="cpu").policy.veto_head == entry["veto_head"]
+    elsewhere = tmp_path / "elsewhere.zip"
+    shutil.copy(SOURCE, elsewhere)
+    for model, ship_as, error in [
+        (source, "mafcoa_obstacles-3", "its own name"),
+        (elsewhere, "y_obstacles-3", "not a shipped checkpoint"),
+    ]:
+        monkeypatch.setattr("sb3_mafcoa.veto.fit_veto_head", None)  # refused before the fit
+        assert cli_main(["veto", str(model), *args, "--ship", ship_as]) == 2
+        assert error in capsys.readouterr().err
