@@ -141,11 +141,21 @@ def load_shielded(source: str | Path, settings: dict[str, Any] | None) -> PPO:
     :raises CheckpointError: missing/corrupt ``source``, or a policy without the mask option.
     :raises ValueError: bad mask settings (from :func:`~sb3_mafcoa.safety.validate_safety_mask`).
     """
-    from sb3_mafcoa.safety import validate_safety_mask
+    from sb3_mafcoa.safety import SafetyMaskMixin, validate_safety_mask
 
+    checkpoint_spaces(source)
     settings = validate_safety_mask(settings)
-    drop = ("mask_loss_coef",) if settings is None else ()  # a training term of the mask
-    return _load_with_policy_kwargs(source, {"safety_mask": settings}, drop, "a safety mask")
+    data, _, _ = load_from_zip_file(source, device="cpu")
+    policy_class = data["policy_class"]
+    if not (isinstance(policy_class, type) and issubclass(policy_class, SafetyMaskMixin)):
+        raise CheckpointError(
+            f"checkpoint {source}: policy {getattr(policy_class, '__name__', policy_class)} "
+            "has no safety mask option"
+        )
+    kwargs = {**data.get("policy_kwargs", {}), "safety_mask": settings}
+    if settings is None:
+        kwargs.pop("mask_loss_coef", None)  # a training term of the mask: it goes with the mask
+    return PPO.load(source, device="cpu", custom_objects={"policy_kwargs": kwargs})
 
 
 def load_with_veto_head(source: str | Path, settings: dict[str, Any]) -> PPO:
@@ -176,27 +186,6 @@ def load_with_veto_head(source: str | Path, settings: dict[str, Any]) -> PPO:
     # PPO.save writes the model's policy_kwargs, which PPO.load builds the policy from
     model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
     return model
-
-
-def _load_with_policy_kwargs(
-    source: str | Path, changes: dict[str, Any], drop: tuple[str, ...], option: str
-) -> PPO:
-    """``PPO.load(source)`` with ``changes`` made to (and ``drop`` removed from) the policy's
-    saved keywords; the policy must take the mixin's options (named ``option`` in the error)."""
-    from sb3_mafcoa.safety import SafetyMaskMixin
-
-    checkpoint_spaces(source)
-    data, _, _ = load_from_zip_file(source, device="cpu")
-    policy_class = data["policy_class"]
-    if not (isinstance(policy_class, type) and issubclass(policy_class, SafetyMaskMixin)):
-        raise CheckpointError(
-            f"checkpoint {source}: policy {getattr(policy_class, '__name__', policy_class)} "
-            f"has no option for {option}"
-        )
-    kwargs = {**data.get("policy_kwargs", {}), **changes}
-    for key in drop:
-        kwargs.pop(key, None)
-    return PPO.load(source, device="cpu", custom_objects={"policy_kwargs": kwargs})
 
 
 def shield_checkpoint(

@@ -75,7 +75,8 @@ class MAFCOAPolicy(SafetyMaskMixin, MultiInputActorCriticPolicy):
     :param features_extractor_class: the extractor (must expose ``actor_dim``).
     :param features_extractor_kwargs: keywords of the extractor.
     :param kwargs: ``safety_mask``, ``mask_loss_coef`` and ``veto_head``
-        (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`; all off by default) and the rest of :class:`~stable_baselines3.common.policies.ActorCriticPolicy`.
+        (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`; all off by default) and the rest of
+        :class:`~stable_baselines3.common.policies.ActorCriticPolicy`.
     """
 
     def __init__(
