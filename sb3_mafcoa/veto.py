@@ -8,9 +8,9 @@ The labels are the removals of the hand-written obstacle part
 (:func:`~sb3_mafcoa.safety.safe_actions`, ``veto_head.labels``), computed from each row's own
 observation. The rows are the policy's own states, DAgger-style:
 
-* round 0 plays ``episodes`` deterministic episodes at each of ``gather_obstacles`` (denser
-  scenes than the task's give more of the rule's removals: 8x at 24 obstacles, P22) with the
-  policy as it acts without the head, and fits the head;
+* round 0 plays ``episodes`` deterministic episodes at each of ``gather_obstacles`` (in denser
+  scenes than the task's the policy's own choice is one the rule removes 8x as often at 24
+  obstacles, P22) with the policy as it acts without the head, and fits the head;
 * each later round plays ``round_episodes`` at ``round_obstacles`` with the policy behind the
   current head, adds those rows and refits the head from scratch.
 
