@@ -409,7 +409,11 @@ class SafetyMaskMixin(ActorCriticPolicy):
         return super().extract_features(obs, self.pi_features_extractor)
 
     def acting_keep(
-        self, obs: PyTorchObs, features: Tensor, mask_keep: Tensor | None = None
+        self,
+        obs: PyTorchObs,
+        features: Tensor,
+        mask_keep: Tensor | None = None,
+        use_head: bool = True,
     ) -> Tensor | None:
         """The actions the policy may take ``(B, 5)``, or ``None`` where nothing restricts it:
         the mask's (when it acts), narrowed by the veto head's (where that leaves an action).
@@ -418,11 +422,13 @@ class SafetyMaskMixin(ActorCriticPolicy):
         :param features: the features of ``obs`` whose leading :attr:`veto_input_dim` columns
             the veto head reads (the actor's or the full ones).
         :param mask_keep: :meth:`safe_actions` of ``obs`` if already computed.
+        :param use_head: ``False`` leaves the veto head out (its fit's first rollouts, before it
+            has been fitted).
         """
         keep = None
         if self.mask_acts:
             keep = mask_keep if mask_keep is not None else self.safe_actions(obs)
-        if self.veto_net is None:
+        if self.veto_net is None or not use_head:
             return keep
         learned = self.veto_net.keep(features[..., : self.veto_input_dim], self.veto_head)
         if keep is None:

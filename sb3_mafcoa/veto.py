@@ -81,10 +81,7 @@ class _Recorder:
         logits = policy.action_net(policy.mlp_extractor.forward_actor(features))
         prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
         assert policy.veto_net is not None
-        if bool(policy.veto_net.fitted):
-            keep = policy.acting_keep(obs, features)
-        else:
-            keep = policy.safe_actions(obs) if policy.mask_acts else None
+        keep = policy.acting_keep(obs, features, use_head=bool(policy.veto_net.fitted))
         actions = policy._distribution(logits, keep).get_actions(deterministic=deterministic)
         self.rows.features.append(features[:, : policy.veto_input_dim].cpu().numpy())
         self.rows.removed.append(
