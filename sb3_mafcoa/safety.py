@@ -52,7 +52,7 @@ from envs.formation.formation import ACTION_DIRECTIONS, DT, N_ACTIONS
 from envs.least_cost import LeastCostExpert
 from envs.observations import agent_batch
 from sb3_mafcoa.obs_utils import agent_index, own_rows
-from sb3_mafcoa.veto_net import VetoNet, validate_veto_head
+from sb3_mafcoa.veto_net import NEIGHBOUR_COLUMNS, VetoNet, neighbour_rows, validate_veto_head
 
 TEAMMATE_MODES = ("none", "velocity", "reach")
 SAFETY_MASK_DEFAULTS: dict[str, Any] = {
@@ -242,6 +242,30 @@ def safe_actions(
     keep = _safe_first_moves(pos, o, v, radius, reach, real, moves, lim, lookahead)
     if teammates == "none":
         return keep
+    clear = teammate_clear(obs, n_agents, teammates, agent_radius, step_size, teammate_margin)
+    return narrow(keep, clear)
+
+
+def teammate_clear(
+    obs: dict[str, Tensor],
+    n_agents: int,
+    teammates: str = "reach",
+    agent_radius: float = 0.05,
+    step_size: float = 0.1,
+    teammate_margin: float = 0.0,
+) -> Tensor:
+    """The teammate part of :func:`safe_actions` alone, ``(B, 5)`` bool: whether each action's
+    next position keeps clear of every linked teammate (predicted as ``teammates`` says,
+    ``velocity`` or ``reach``), whatever the obstacles.
+
+    :raises ValueError: ``teammates`` is ``none`` (there is no teammate part).
+    """
+    if teammates not in TEAMMATE_MODES[1:]:
+        raise ValueError(f"teammate_clear: teammates={teammates!r}: need 'velocity' or 'reach'")
+    index = agent_index(obs["agent_index"], n_agents)
+    pos = own_rows(obs["team_obs"], index)[:, 0:2]
+    moves = torch.as_tensor(ACTION_DIRECTIONS, dtype=pos.dtype, device=pos.device) * step_size
+    lim = 1.0 - agent_radius
     team = obs["team_obs"]
     others = team[:, :, 0:2]  # (B, N, 2)
     if teammates == "velocity":
@@ -253,8 +277,14 @@ def safe_actions(
     q1 = torch.clamp(pos[:, None] + moves, -lim, lim)  # (B, 5, 2)
     gap = torch.linalg.vector_norm(q1[:, :, None, None] - others[:, None], dim=-1)
     near = (gap < 2 * agent_radius + teammate_margin).any(dim=2)  # (B, 5, N)
-    clear = keep & ~(near & linked[:, None]).any(dim=-1)
-    return torch.where(clear.any(dim=-1, keepdim=True), clear, keep)
+    return ~(near & linked[:, None]).any(dim=-1)
+
+
+def narrow(keep: Tensor, clear: Tensor) -> Tensor:
+    """``keep & clear`` where that leaves an action in a row, else ``keep`` (how the mask's
+    teammate part, or a veto head's, narrows the obstacle part's choice)."""
+    both = keep & clear
+    return torch.where(both.any(dim=-1, keepdim=True), both, keep)
 
 
 def mask_logits(logits: Tensor, keep: Tensor) -> Tensor:
@@ -335,7 +365,8 @@ class SafetyMaskMixin(ActorCriticPolicy):
         0 (the default) adds nothing. It acts only in training; ``predict`` is unchanged.
     :param veto_head: ``None`` (the default) or the settings of a learned veto head
         (:data:`~sb3_mafcoa.veto_net.VETO_HEAD_DEFAULTS`): a small network on the actor's
-        features that flags the actions the mask's obstacle part would remove, fitted by
+        features (and optionally its linked teammates' states) that flags the actions the
+        mask's obstacle part (or the settings ``labels``) would remove, fitted by
         :func:`sb3_mafcoa.veto.fit_veto_head` (``python -m sb3_mafcoa veto``). Once fitted it
         acts wherever the mask would (``predict``, PPO's rollouts and updates), inside the mask
         if both are set; unfitted, those calls raise. It is a change to the paper's model
@@ -394,10 +425,30 @@ class SafetyMaskMixin(ActorCriticPolicy):
         return data
 
     @property
-    def veto_input_dim(self) -> int:
+    def veto_feature_dim(self) -> int:
         """Width of the features the veto head reads: the actor's (``mlp_extractor.actor_dim``
         where the actor reads a leading part of the features, as in MAFC-OA), else all."""
         return int(getattr(self.mlp_extractor, "actor_dim", self.features_dim))
+
+    @property
+    def veto_input_dim(self) -> int:
+        """Width of the veto head's input (:meth:`veto_inputs`)."""
+        width = self.veto_feature_dim
+        if self.veto_head is not None and self.veto_head["inputs"] == "features+neighbours":
+            width += (self.observation_space["team_obs"].shape[0] - 1) * NEIGHBOUR_COLUMNS
+        return width
+
+    def veto_inputs(self, obs: PyTorchObs, features: Tensor) -> Tensor:
+        """What the veto head reads for ``obs``: the leading :attr:`veto_feature_dim` columns of
+        ``features``, and with ``inputs: features+neighbours`` the linked teammates' states
+        (:func:`~sb3_mafcoa.veto_net.neighbour_rows`)."""
+        own = features[..., : self.veto_feature_dim]
+        if self.veto_head is None or self.veto_head["inputs"] == "features":
+            return own
+        assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
+        prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
+        n_agents = self.observation_space["team_obs"].shape[0]
+        return torch.cat([own, neighbour_rows(prepared, n_agents)], dim=-1)
 
     @property
     def restricts_actions(self) -> bool:
@@ -419,8 +470,8 @@ class SafetyMaskMixin(ActorCriticPolicy):
         the mask's (when it acts), narrowed by the veto head's (where that leaves an action).
 
         :param obs: the observation batch.
-        :param features: the features of ``obs`` whose leading :attr:`veto_input_dim` columns
-            the veto head reads (the actor's or the full ones).
+        :param features: the features of ``obs`` (the actor's or the full ones), read by
+            :meth:`veto_inputs`.
         :param mask_keep: :meth:`safe_actions` of ``obs`` if already computed.
         :param use_head: ``False`` leaves the veto head out (its fit's first rollouts, before it
             has been fitted).
@@ -430,11 +481,8 @@ class SafetyMaskMixin(ActorCriticPolicy):
             keep = mask_keep if mask_keep is not None else self.safe_actions(obs)
         if self.veto_net is None or not use_head:
             return keep
-        learned = self.veto_net.keep(features[..., : self.veto_input_dim], self.veto_head)
-        if keep is None:
-            return learned
-        both = keep & learned
-        return torch.where(both.any(dim=-1, keepdim=True), both, keep)
+        learned = self.veto_net.keep(self.veto_inputs(obs, features), self.veto_head)
+        return learned if keep is None else narrow(keep, learned)
 
     def safe_actions(self, obs: PyTorchObs) -> Tensor | None:
         """The actions the mask keeps ``(B, 5)`` (also with ``acts: false``), or ``None``

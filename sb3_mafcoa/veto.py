@@ -83,7 +83,7 @@ class _Recorder:
         assert policy.veto_net is not None
         keep = policy.acting_keep(obs, features, use_head=bool(policy.veto_net.fitted))
         actions = policy._distribution(logits, keep).get_actions(deterministic=deterministic)
-        self.rows.features.append(features[:, : policy.veto_input_dim].cpu().numpy())
+        self.rows.features.append(policy.veto_inputs(obs, features).cpu().numpy())
         self.rows.removed.append(
             ~safe_actions(prepared, self.n_agents, **self.labels).cpu().numpy()
         )

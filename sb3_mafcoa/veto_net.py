@@ -1,12 +1,17 @@
 """The learned veto head's network and settings (docs/experiments.md, P22-P23).
 
 A policy with ``policy_kwargs={"veto_head": {...}}`` holds a :class:`VetoNet`: standardised
-actor features -> an MLP -> one logit per action, the probability that the safety mask's
-obstacle part (:func:`sb3_mafcoa.safety.safe_actions` with ``teammates: none``) removes it. The
-actions it flags (probability above ``threshold``) are taken out of the policy's choice, all
-kept where it flags every one. It reads only the agent's own features, so the restricted
-communication is kept, and no hand-written code runs at decision time; it is fitted to the
-hand-written rule's removals by :mod:`sb3_mafcoa.veto`.
+actor features -> an MLP -> one logit per action, the probability that the safety mask
+(:func:`sb3_mafcoa.safety.safe_actions` with the settings ``labels``; by default its obstacle
+part, ``teammates: none``) removes it. The actions it flags (probability above ``threshold``)
+are taken out of the policy's choice, all kept where it flags every one. No hand-written code
+runs at decision time; it is fitted to the hand-written rule's removals by :mod:`sb3_mafcoa.veto`.
+
+``inputs`` says what it reads: ``features``, the agent's own actor features, or
+``features+neighbours``, those and the states of the teammates it is linked to in the
+communication graph (:func:`neighbour_rows`: the rows the attention layers read over the same
+edges, so the restricted communication is kept). The mask's teammate part is a rule on those
+states, which the actor features hold only blurred by three attention layers (P24).
 """
 
 from __future__ import annotations
@@ -17,12 +22,19 @@ import torch
 from torch import Tensor, nn
 
 from envs.formation.formation import N_ACTIONS
+from sb3_mafcoa.obs_utils import agent_index, own_rows
+
+VETO_INPUTS = ("features", "features+neighbours")
+#: columns per linked teammate in :func:`neighbour_rows`
+NEIGHBOUR_COLUMNS = 5
 
 VETO_HEAD_DEFAULTS: dict[str, Any] = {
     "net_arch": [128, 128],
     "threshold": 0.5,
     # the mask settings whose removals are the labels (safety.SAFETY_MASK_DEFAULTS's keys)
     "labels": {"teammates": "none"},
+    # what the head reads (VETO_INPUTS)
+    "inputs": "features",
 }
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
 
@@ -56,6 +68,8 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
     if not 0 < threshold < 1:
         raise ValueError(f"veto_head.threshold={threshold!r}: need a number in (0, 1)")
     out["threshold"] = float(threshold)
+    if out["inputs"] not in VETO_INPUTS:
+        raise ValueError(f"veto_head.inputs={out['inputs']!r}: choose one of {list(VETO_INPUTS)}")
     from sb3_mafcoa.safety import validate_safety_mask  # safety imports this module
 
     labels = out["labels"]
@@ -68,6 +82,30 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
     except ValueError as exc:
         raise ValueError("veto_head.labels: " + str(exc)) from exc
     return out
+
+
+def neighbour_rows(obs: dict[str, Tensor], n_agents: int) -> Tensor:
+    """The linked teammates' states as the veto head reads them, ``(B, (R - 1) * 5)`` for
+    ``R`` rows of ``team_obs``: per teammate linked to the agent in ``adjacency`` (itself left
+    out), its position relative to the agent, its velocity and a 1, nearest first; zeros in the
+    slots beyond the agent's links.
+
+    :param obs: the policy's preprocessed observation (``agent_index`` one-hot).
+    :param n_agents: rows of ``team_obs``.
+    """
+    team = obs["team_obs"]
+    batch, rows = team.shape[0], team.shape[1]
+    index = agent_index(obs["agent_index"], n_agents)
+    own = own_rows(team, index)
+    linked = own_rows(obs["adjacency"], index) > 0.5  # (B, R), self-loop included
+    linked[torch.arange(batch, device=team.device), index] = False
+    rel = team[:, :, 0:2] - own[:, None, 0:2]
+    slots = torch.cat([rel, team[:, :, 2:4], torch.ones_like(rel[..., :1])], dim=-1)
+    slots = slots * linked[..., None]
+    distance = torch.linalg.vector_norm(rel, dim=-1).masked_fill(~linked, float("inf"))
+    order = distance.argsort(dim=-1)[:, : rows - 1]  # the agent's own row sorts last
+    nearest = torch.gather(slots, 1, order[..., None].expand(-1, -1, NEIGHBOUR_COLUMNS))
+    return nearest.reshape(batch, (rows - 1) * NEIGHBOUR_COLUMNS)
 
 
 class VetoNet(nn.Module):

@@ -17,7 +17,13 @@ from sb3_mafcoa.model_io import load_with_veto_head
 from sb3_mafcoa.pretrained import pretrained_path
 from sb3_mafcoa.safety import safe_actions
 from sb3_mafcoa.veto import VetoRows, _Recorder, fit_net, fit_veto_head, gather
-from sb3_mafcoa.veto_net import VETO_HEAD_DEFAULTS, VetoNet, validate_veto_head
+from sb3_mafcoa.veto_net import (
+    NEIGHBOUR_COLUMNS,
+    VETO_HEAD_DEFAULTS,
+    VetoNet,
+    neighbour_rows,
+    validate_veto_head,
+)
 from tests.helpers import tiny_ppo
 
 SOURCE = pretrained_path("mafcoa", "obstacles-3")
@@ -42,6 +48,7 @@ def test_settings_are_validated():
     out = validate_veto_head({})
     assert out["net_arch"] == VETO_HEAD_DEFAULTS["net_arch"] and out["threshold"] == 0.5
     assert out["labels"]["teammates"] == "none" and out["labels"]["lookahead"] == 6
+    assert out["inputs"] == "features"
     assert validate_veto_head(None) is None
     for bad, match in [
         ({"treshold": 0.5}, "unknown key"),
@@ -51,6 +58,7 @@ def test_settings_are_validated():
         ({"net_arch": "128"}, "net_arch"),
         ({"labels": {"lookahed": 6}}, "veto_head.labels"),
         ({"labels": {"acts": False}}, "veto_head.labels"),
+        ({"inputs": "raw"}, "veto_head.inputs"),
         ("on", "need a dict"),
     ]:
         with pytest.raises(ValueError, match=match):
@@ -113,6 +121,52 @@ def test_fit_report_and_labels(vetoed):
     expected = ~safe_actions(prepared, 3, teammates="none").numpy()
     np.testing.assert_array_equal(np.concatenate(rows.removed), expected)
     assert expected.any()
+
+
+def test_neighbour_rows_are_the_linked_teammates_nearest_first():
+    n = 4
+    team = torch.zeros(1, n, 6)
+    team[0, :, 0:2] = torch.tensor([[0.0, 0.0], [0.5, 0.0], [0.0, -0.2], [0.9, 0.9]])
+    team[0, :, 2:4] = torch.tensor([[9.0, 9.0], [1.0, 2.0], [3.0, 4.0], [5.0, 6.0]])
+    adjacency = torch.eye(n)[None].clone()
+    adjacency[0, 0, 1] = adjacency[0, 0, 2] = 1.0  # agent 0 talks to 1 and 2, not to 3
+    obs = {"team_obs": team, "adjacency": adjacency, "agent_index": torch.eye(n)[[0]]}
+    rows = neighbour_rows(obs, n).reshape(n - 1, NEIGHBOUR_COLUMNS)
+    expected = torch.tensor(
+        [[0.0, -0.2, 3.0, 4.0, 1.0], [0.5, 0.0, 1.0, 2.0, 1.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
+    )
+    torch.testing.assert_close(rows, expected)
+
+
+def test_a_neighbours_head_reads_the_communicated_states_and_learns_the_full_mask():
+    settings = {"inputs": "features+neighbours", "labels": {"teammates": "reach"}}
+    model = load_with_veto_head(SOURCE, settings)
+    policy = model.policy
+    assert policy.veto_input_dim == policy.veto_feature_dim + 2 * NEIGHBOUR_COLUMNS
+    report = fit_veto_head(model, "obstacles-3", log=None, **TINY)
+    assert report[-1]["removed_share"] > 0
+    kept_obs, rows = [], VetoRows()
+    recorder = _Recorder(policy, policy.veto_head["labels"], rows)
+
+    class Spy:
+        def predict(self, observation, deterministic=True):
+            kept_obs.append(observation)
+            return recorder.predict(observation, deterministic=deterministic)
+
+    run_episodes_batched(lambda: make_env("obstacles-3", n_obstacles=12), Spy(), 5, 1)
+    batch = {k: np.concatenate([o[k] for o in kept_obs]) for k in kept_obs[0]}
+    obs = obs_as_tensor(batch, "cpu")
+    prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
+    features, removed = rows.arrays()
+    assert features.shape[1] == policy.veto_input_dim
+    np.testing.assert_array_equal(
+        features[:, policy.veto_feature_dim :], neighbour_rows(prepared, 3).numpy()
+    )
+    np.testing.assert_array_equal(removed, ~safe_actions(prepared, 3, teammates="reach").numpy())
+    actions, _ = model.predict(batch, deterministic=True)
+    with torch.no_grad():
+        keep = policy.acting_keep(obs, policy._actor_features(obs))
+    assert keep[np.arange(len(actions)), actions].all()
 
 
 def test_a_fitted_head_acts_in_predict_and_in_ppos_paths(vetoed):
