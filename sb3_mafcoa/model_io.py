@@ -124,14 +124,25 @@ def load_model(
 ) -> PPO:
     """``PPO.load`` after checking the file and (if given) that its observation space matches.
 
-    :raises CheckpointError: missing/corrupt file, or a space mismatch naming the entry.
+    :raises CheckpointError: missing/corrupt file, a space mismatch naming the entry, or
+        weights that do not fit the policy the checkpoint's own settings build.
     """
     saved, _ = checkpoint_spaces(path)
     if observation_space is not None:
         problem = describe_mismatch(saved, observation_space)
         if problem:
             raise CheckpointError(f"checkpoint {path} does not fit this env: {problem}")
-    return PPO.load(path, device=device, **kwargs)
+    try:
+        return PPO.load(path, device=device, **kwargs)
+    except RuntimeError as exc:
+        if "Error(s) in loading state_dict" not in str(exc):
+            raise
+        mismatches = [line.strip() for line in str(exc).splitlines()[1:] if line.strip()]
+        raise CheckpointError(
+            f"checkpoint {path}: its weights do not fit the policy its settings build "
+            f"(written by another version of sb3_mafcoa, or settings changed): {mismatches[0]}"
+            + (f" (and {len(mismatches) - 1} more)" if len(mismatches) > 1 else "")
+        ) from exc
 
 
 def load_shielded(source: str | Path, settings: dict[str, Any] | None) -> PPO:

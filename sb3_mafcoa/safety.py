@@ -52,7 +52,14 @@ from envs.formation.formation import ACTION_DIRECTIONS, DT, N_ACTIONS
 from envs.least_cost import LeastCostExpert
 from envs.observations import agent_batch
 from sb3_mafcoa.obs_utils import agent_index, own_rows
-from sb3_mafcoa.veto_net import NEIGHBOUR_COLUMNS, VetoNet, neighbour_rows, validate_veto_head
+from sb3_mafcoa.veto_net import (
+    NEIGHBOUR_COLUMNS,
+    VetoNet,
+    narrow,
+    neighbour_rows,
+    validate_veto_head,
+    veto_parts,
+)
 
 TEAMMATE_MODES = ("none", "velocity", "reach")
 SAFETY_MASK_DEFAULTS: dict[str, Any] = {
@@ -280,13 +287,6 @@ def teammate_clear(
     return ~(near & linked[:, None]).any(dim=-1)
 
 
-def narrow(keep: Tensor, clear: Tensor) -> Tensor:
-    """``keep & clear`` where that leaves an action in a row, else ``keep`` (how the mask's
-    teammate part, or a veto head's, narrows the obstacle part's choice)."""
-    both = keep & clear
-    return torch.where(both.any(dim=-1, keepdim=True), both, keep)
-
-
 def mask_logits(logits: Tensor, keep: Tensor) -> Tensor:
     """``logits`` with the actions not in ``keep`` set to :data:`MASKED_LOGIT`."""
     return torch.where(keep, logits, torch.full_like(logits, MASKED_LOGIT))
@@ -415,7 +415,9 @@ class SafetyMaskMixin(ActorCriticPolicy):
             raise ValueError("the policy already holds a fitted veto head")
         self.veto_head = validate_veto_head(settings)
         assert self.veto_head is not None
-        self.veto_net = VetoNet(self.veto_input_dim, self.veto_head["net_arch"]).to(self.device)
+        self.veto_net = VetoNet(
+            self.veto_input_dim, self.veto_head["net_arch"], veto_parts(self.veto_head)
+        ).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

@@ -34,7 +34,7 @@ from torch import nn
 
 from envs.scenarios import make_env, scenario_config
 from sb3_mafcoa.evaluation import run_episodes_batched
-from sb3_mafcoa.safety import SafetyMaskMixin, safe_actions, safety_mask_for_env
+from sb3_mafcoa.safety import SafetyMaskMixin, safe_actions, safety_mask_for_env, teammate_clear
 from sb3_mafcoa.veto_net import VetoNet
 
 FIRST_SEED = 50000
@@ -57,6 +57,20 @@ class VetoRows:
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         return np.concatenate(self.features), np.concatenate(self.removed)
+
+
+def veto_labels(
+    obs: dict[str, torch.Tensor], n_agents: int, labels: dict[str, Any]
+) -> torch.Tensor:
+    """A head's targets ``(B, parts * 5)`` for preprocessed ``obs``: the obstacle part's removals
+    (:func:`safe_actions` of ``labels`` with ``teammates: none``), then, where ``labels`` names
+    a teammate part, the actions that come near a linked teammate (not :func:`teammate_clear`)."""
+    removed = ~safe_actions(obs, n_agents, **{**labels, "teammates": "none"})
+    if labels["teammates"] == "none":
+        return removed
+    teammate = {k: labels[k] for k in ("agent_radius", "step_size", "teammate_margin")}
+    near = ~teammate_clear(obs, n_agents, labels["teammates"], **teammate)
+    return torch.cat([removed, near], dim=-1)
 
 
 class _Recorder:
@@ -84,9 +98,7 @@ class _Recorder:
         keep = policy.acting_keep(obs, features, use_head=bool(policy.veto_net.fitted))
         actions = policy._distribution(logits, keep).get_actions(deterministic=deterministic)
         self.rows.features.append(policy.veto_inputs(obs, features).cpu().numpy())
-        self.rows.removed.append(
-            ~safe_actions(prepared, self.n_agents, **self.labels).cpu().numpy()
-        )
+        self.rows.removed.append(veto_labels(prepared, self.n_agents, self.labels).cpu().numpy())
         self.rows.chosen.append(actions.cpu().numpy())
         return actions.cpu().numpy(), None
 

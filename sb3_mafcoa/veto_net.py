@@ -1,11 +1,18 @@
 """The learned veto head's network and settings (docs/experiments.md, P22-P23).
 
 A policy with ``policy_kwargs={"veto_head": {...}}`` holds a :class:`VetoNet`: standardised
-actor features -> an MLP -> one logit per action, the probability that the safety mask
-(:func:`sb3_mafcoa.safety.safe_actions` with the settings ``labels``; by default its obstacle
-part, ``teammates: none``) removes it. The actions it flags (probability above ``threshold``)
-are taken out of the policy's choice, all kept where it flags every one. No hand-written code
-runs at decision time; it is fitted to the hand-written rule's removals by :mod:`sb3_mafcoa.veto`.
+actor features -> an MLP -> one logit per action, the probability that the safety mask's
+obstacle part (:func:`sb3_mafcoa.safety.safe_actions` with ``teammates: none`` and the other
+settings of ``labels``) removes it. The actions it flags (probability above ``threshold``) are
+taken out of the policy's choice, all kept where it flags every one. No hand-written code runs
+at decision time; it is fitted to the hand-written rule's removals by :mod:`sb3_mafcoa.veto`.
+
+Where ``labels`` names a teammate part (``teammates: velocity`` or ``reach``), the head has a
+second part of five logits, the probability that the action comes near a linked teammate
+(:func:`sb3_mafcoa.safety.teammate_clear`), and combines the two as the mask does: the
+teammate flags narrow the obstacle part's choice where they leave an action (:func:`narrow`).
+One set of five bits for the whole mask would lose that order: where those bits flag every
+action, all five are kept, the obstacle part's removals with them (P24).
 
 ``inputs`` says what it reads: ``features``, the agent's own actor features, or
 ``features+neighbours``, those and the states of the teammates it is linked to in the
@@ -108,18 +115,37 @@ def neighbour_rows(obs: dict[str, Tensor], n_agents: int) -> Tensor:
     return nearest.reshape(batch, (rows - 1) * NEIGHBOUR_COLUMNS)
 
 
+def veto_parts(settings: dict[str, Any]) -> int:
+    """The head's parts for validated ``settings``: 1 (obstacle part), or 2 with a teammate
+    part where ``labels.teammates`` is not ``none``."""
+    return 1 if settings["labels"]["teammates"] == "none" else 2
+
+
+def narrow(keep: Tensor, clear: Tensor) -> Tensor:
+    """``keep & clear`` where that leaves an action in a row, else ``keep``: how the mask's
+    teammate part (or a veto head's teammate part, or the head itself inside the mask)
+    narrows a choice."""
+    both = keep & clear
+    return torch.where(both.any(dim=-1, keepdim=True), both, keep)
+
+
 class VetoNet(nn.Module):
-    """Standardised features -> MLP (ReLU) -> ``N_ACTIONS`` veto logits.
+    """Standardised features -> MLP (ReLU) -> ``parts * N_ACTIONS`` veto logits (the obstacle
+    part's five, then the teammate part's, if any).
 
     The standardisation (``mean``, ``std``) and ``fitted`` are buffers, saved with the weights;
     :meth:`keep` refuses to act before a fit has set ``fitted``.
 
     :param in_dim: width of the features read.
     :param net_arch: hidden layer sizes.
+    :param parts: 1, or 2 with a teammate part (:func:`veto_parts`).
     """
 
-    def __init__(self, in_dim: int, net_arch: list[int]) -> None:
+    def __init__(self, in_dim: int, net_arch: list[int], parts: int = 1) -> None:
         super().__init__()
+        if parts not in (1, 2):
+            raise ValueError(f"VetoNet: parts={parts!r}: need 1 or 2")
+        self.parts = parts
         self.register_buffer("mean", torch.zeros(in_dim))
         self.register_buffer("std", torch.ones(in_dim))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
@@ -127,7 +153,7 @@ class VetoNet(nn.Module):
         for size in net_arch:
             layers += [nn.Linear(in_dim, size), nn.ReLU()]
             in_dim = size
-        self.mlp = nn.Sequential(*layers, nn.Linear(in_dim, N_ACTIONS))
+        self.mlp = nn.Sequential(*layers, nn.Linear(in_dim, parts * N_ACTIONS))
 
     def forward(self, features: Tensor) -> Tensor:
         return self.mlp((features - self.mean) / self.std)
@@ -153,4 +179,6 @@ class VetoNet(nn.Module):
                 "(python -m sb3_mafcoa veto) before acting, or load the policy without it"
             )
         flagged = torch.sigmoid(self(features)) > settings["threshold"]
-        return ~flagged | flagged.all(dim=-1, keepdim=True)
+        obstacle = flagged[..., :N_ACTIONS]
+        keep = ~obstacle | obstacle.all(dim=-1, keepdim=True)
+        return keep if self.parts == 1 else narrow(keep, ~flagged[..., N_ACTIONS:])

@@ -15,12 +15,13 @@ from sb3_mafcoa.cli import main as cli_main
 from sb3_mafcoa.evaluation import run_episodes_batched, stack_observations
 from sb3_mafcoa.model_io import load_with_veto_head
 from sb3_mafcoa.pretrained import pretrained_path
-from sb3_mafcoa.safety import safe_actions
+from sb3_mafcoa.safety import safe_actions, teammate_clear
 from sb3_mafcoa.veto import VetoRows, _Recorder, fit_net, fit_veto_head, gather
 from sb3_mafcoa.veto_net import (
     NEIGHBOUR_COLUMNS,
     VETO_HEAD_DEFAULTS,
     VetoNet,
+    narrow,
     neighbour_rows,
     validate_veto_head,
 )
@@ -138,11 +139,33 @@ def test_neighbour_rows_are_the_linked_teammates_nearest_first():
     torch.testing.assert_close(rows, expected)
 
 
-def test_a_neighbours_head_reads_the_communicated_states_and_learns_the_full_mask():
+def test_a_two_part_head_narrows_its_obstacle_choice_as_the_mask_does():
+    net = VetoNet(10, [], parts=2)  # one linear layer: logit = 10 x, flagged where x > 0
+    with torch.no_grad():
+        net.mlp[0].weight.copy_(10 * torch.eye(10))
+        net.mlp[0].bias.zero_()
+    net.fitted.fill_(True)
+    flags = torch.tensor(
+        [
+            [1, 1, 0, 0, 0, 0, 0, 1, 0, 0],  # teammate flags narrow the obstacle part's choice
+            [1, 1, 1, 1, 1, 1, 1, 1, 1, 0],  # obstacle part flags all: all kept, then narrowed
+            [0, 0, 0, 1, 1, 1, 1, 1, 0, 0],  # the teammate flags would leave nothing: ignored
+        ],
+        dtype=torch.float32,
+    )
+    keep = net.keep(flags, {"threshold": 0.5})
+    expected = torch.tensor([[0, 0, 0, 1, 1], [0, 0, 0, 0, 1], [1, 1, 1, 0, 0]], dtype=torch.bool)
+    assert torch.equal(keep, expected)
+    with pytest.raises(ValueError, match="parts=3"):
+        VetoNet(4, [], parts=3)
+
+
+def test_a_neighbours_head_reads_the_communicated_states_and_both_parts_of_the_mask():
     settings = {"inputs": "features+neighbours", "labels": {"teammates": "reach"}}
     model = load_with_veto_head(SOURCE, settings)
     policy = model.policy
     assert policy.veto_input_dim == policy.veto_feature_dim + 2 * NEIGHBOUR_COLUMNS
+    assert policy.veto_net.parts == 2
     report = fit_veto_head(model, "obstacles-3", log=None, **TINY)
     assert report[-1]["removed_share"] > 0
     kept_obs, rows = [], VetoRows()
@@ -162,7 +185,14 @@ def test_a_neighbours_head_reads_the_communicated_states_and_learns_the_full_mas
     np.testing.assert_array_equal(
         features[:, policy.veto_feature_dim :], neighbour_rows(prepared, 3).numpy()
     )
-    np.testing.assert_array_equal(removed, ~safe_actions(prepared, 3, teammates="reach").numpy())
+    # the labels: the obstacle part's removals, then the moves that come near a linked teammate
+    obstacle = ~safe_actions(prepared, 3, teammates="none").numpy()
+    near = ~teammate_clear(prepared, 3, "reach").numpy()
+    np.testing.assert_array_equal(removed, np.concatenate([obstacle, near], axis=1))
+    full = safe_actions(prepared, 3, teammates="reach").numpy()
+    assert np.array_equal(narrow(torch.as_tensor(~obstacle), torch.as_tensor(~near)).numpy(), full)
+    with pytest.raises(ValueError, match="teammates='none'"):
+        teammate_clear(prepared, 3, "none")
     actions, _ = model.predict(batch, deterministic=True)
     with torch.no_grad():
         keep = policy.acting_keep(obs, policy._actor_features(obs))
@@ -224,6 +254,17 @@ def test_the_head_is_saved_and_loaded(vetoed, tmp_path):
     rows = _rows(model, seed=3, episodes=1)
     again = _rows(loaded, seed=3, episodes=1)
     np.testing.assert_array_equal(np.concatenate(rows.chosen), np.concatenate(again.chosen))
+
+
+def test_weights_that_do_not_fit_the_settings_get_a_clear_error(vetoed, tmp_path):
+    from sb3_mafcoa.model_io import CheckpointError, load_model
+
+    model, _ = vetoed
+    path = tmp_path / "vetoed.zip"
+    model.save(path)
+    wider = {**model.policy_kwargs, "veto_head": {**model.policy.veto_head, "net_arch": [64]}}
+    with pytest.raises(CheckpointError, match="weights do not fit .*veto_net"):
+        load_model(path, custom_objects={"policy_kwargs": wider})
 
 
 def test_ppo_trains_under_the_head_and_leaves_it_alone():

@@ -1,6 +1,6 @@
 """P24 (thirty-third session): where a fitted veto head errs, split by the mask's parts. Plays ``--episodes``
 deterministic episodes at 12 obstacles (seeds from ``--seed``, apart from the fit's 50000..) with the checkpoint as
-saved (behind its head), and scores the head's flags on every row against the full mask's removals
+saved (behind its head), and scores the head's removals (as it acts) on every row against the full mask's removals
 (``teammates: reach``), split into the actions the obstacle part removes and the ones only the teammate part removes.
 Prints one JSON line.
 
@@ -37,8 +37,9 @@ class Scorer:
         policy = self.policy
         obs, _ = policy.obs_to_tensor(observation)
         features = policy._actor_features(obs)
-        prob = torch.sigmoid(policy.veto_net(policy.veto_inputs(obs, features)))
-        self.flagged.append((prob > policy.veto_head["threshold"]).numpy())
+        # what the head removes as it acts (its own fallbacks included), from either kind of head
+        keep = policy.veto_net.keep(policy.veto_inputs(obs, features), policy.veto_head)
+        self.flagged.append((~keep).numpy())
         prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
         self.obstacle.append(~safe_actions(prepared, self.n_agents, teammates="none").numpy())
         self.full.append(~safe_actions(prepared, self.n_agents, teammates="reach").numpy())
