@@ -528,7 +528,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "veto",
         help="copy a checkpoint with a learned veto head (sb3_mafcoa.veto), fitted on its own "
-        "rollouts to the safety mask's obstacle part",
+        "rollouts to the safety mask's obstacle part (and its teammate part with "
+        "--set 'labels={teammates: reach}')",
     )
     p.add_argument("model", help="checkpoint zip (without a veto head)")
     p.add_argument(

@@ -6,7 +6,9 @@ The policy's weights stay as they are; only its :class:`~sb3_mafcoa.veto_net.Vet
 on the actor's frozen features (P22 found that they hold the rule: AUC 0.9986 on new scenes).
 The labels are the removals of the hand-written obstacle part
 (:func:`~sb3_mafcoa.safety.safe_actions`, ``veto_head.labels``), computed from each row's own
-observation. The rows are the policy's own states, DAgger-style:
+observation; where ``labels`` names a teammate part (``teammates: reach``), a second set of
+labels marks the moves that come near a linked teammate (:func:`veto_labels`, P24). The rows are
+the policy's own states, DAgger-style:
 
 * round 0 plays ``episodes`` deterministic episodes at each of ``gather_obstacles`` (in denser
   scenes than the task's the policy's own choice is one the rule removes 8x as often at 24
@@ -64,7 +66,8 @@ def veto_labels(
 ) -> torch.Tensor:
     """A head's targets ``(B, parts * 5)`` for preprocessed ``obs``: the obstacle part's removals
     (:func:`safe_actions` of ``labels`` with ``teammates: none``), then, where ``labels`` names
-    a teammate part, the actions that come near a linked teammate (not :func:`teammate_clear`)."""
+    a teammate part, the actions that come near a linked teammate (where
+    :func:`teammate_clear` is false)."""
     removed = ~safe_actions(obs, n_agents, **{**labels, "teammates": "none"})
     if labels["teammates"] == "none":
         return removed
