@@ -1,17 +1,7 @@
 #!/usr/bin/env bash
-# P24 (thirty-third session): a variant of the learned veto head for the shipped N-agent MAFC-OA student, fitted by
-# `python -m sb3_mafcoa veto` with the given flags into logs/veto/NAME.zip, then evaluated on 300 episodes at 12
-# obstacles from seeds 20000, 7100 and 40000 (docs/results/p24_NAME_12obst_<SEED>.{json,md}); the fit's log and
-# figures per round go to docs/results/p24_NAME_fit.{log,json}.
-# Usage: veto_variant.sh NAME N [veto flags...], e.g. veto_variant.sh veto6_seed1 6 --seed 1
-set -e
-cd "$(dirname "$0")/../../.."
-NAME=${1:?usage: veto_variant.sh NAME N [flags]}; N=${2:?usage: veto_variant.sh NAME N [flags]}; shift 2
-PY=.venv/bin/python
-M=logs/veto/$NAME.zip
-$PY -m sb3_mafcoa veto sb3_mafcoa/checkpoints/mafcoa_obstacles-$N.zip --out $M "$@" | tee docs/results/p24_${NAME}_fit.log
-cp logs/veto/$NAME.json docs/results/p24_${NAME}_fit.json
-for s in 20000 7100 40000; do
-  $PY -m sb3_mafcoa evaluate --model $M --scenario obstacles-$N --obstacles 12 --seed $s --episodes 300 \
-    --out docs/results/p24_${NAME}_12obst_$s
-done
+# P24 (thirty-third session): a variant of the learned veto head for the shipped N-agent MAFC-OA student: P23's
+# scripts/probes/p23/veto_variant.sh with the output prefix p24 (docs/results/p24_NAME_fit.{log,json} and
+# docs/results/p24_NAME_12obst_<SEED>.{json,md}, 300 episodes at 12 obstacles from seeds 20000, 7100 and 40000).
+# Usage: veto_variant.sh NAME N [veto flags...], e.g.
+#   veto_variant.sh veto6_two 6 --set 'labels={teammates: reach}' --set inputs=features+neighbours
+PREFIX=p24 exec bash "$(dirname "$0")/../p23/veto_variant.sh" "$@"
