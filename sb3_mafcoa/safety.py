@@ -53,10 +53,10 @@ from envs.least_cost import LeastCostExpert
 from envs.observations import agent_batch
 from sb3_mafcoa.obs_utils import agent_index, own_rows
 from sb3_mafcoa.veto_net import (
-    NEIGHBOUR_COLUMNS,
     VetoNet,
+    extra_input_dim,
+    extra_inputs,
     narrow,
-    neighbour_rows,
     validate_veto_head,
     veto_parts,
 )
@@ -435,22 +435,26 @@ class SafetyMaskMixin(ActorCriticPolicy):
     @property
     def veto_input_dim(self) -> int:
         """Width of the veto head's input (:meth:`veto_inputs`)."""
-        width = self.veto_feature_dim
-        if self.veto_head is not None and self.veto_head["inputs"] == "features+neighbours":
-            width += (self.observation_space["team_obs"].shape[0] - 1) * NEIGHBOUR_COLUMNS
-        return width
+        if self.veto_head is None:
+            return self.veto_feature_dim
+        return self.veto_feature_dim + extra_input_dim(
+            self.veto_head["inputs"],
+            self.observation_space["team_obs"].shape[0],
+            self.observation_space["obstacles"].shape[0],
+        )
 
     def veto_inputs(self, obs: PyTorchObs, features: Tensor) -> Tensor:
         """What the veto head reads for ``obs``: the leading :attr:`veto_feature_dim` columns of
-        ``features``, and with ``inputs: features+neighbours`` the linked teammates' states
-        (:func:`~sb3_mafcoa.veto_net.neighbour_rows`)."""
+        ``features``, then what ``inputs`` names beside them: the linked teammates' states
+        (:func:`~sb3_mafcoa.veto_net.neighbour_rows`) and the agent's sensed obstacles
+        (:func:`~sb3_mafcoa.veto_net.obstacle_rows`)."""
         own = features[..., : self.veto_feature_dim]
         if self.veto_head is None or self.veto_head["inputs"] == "features":
             return own
         assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
         prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
         n_agents = self.observation_space["team_obs"].shape[0]
-        return torch.cat([own, neighbour_rows(prepared, n_agents)], dim=-1)
+        return torch.cat([own, *extra_inputs(self.veto_head["inputs"], prepared, n_agents)], dim=-1)
 
     @property
     def restricts_actions(self) -> bool:

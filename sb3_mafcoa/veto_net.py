@@ -14,11 +14,14 @@ teammate flags narrow the obstacle part's choice where they leave an action (:fu
 One set of five bits for the whole mask would lose that order: where those bits flag every
 action, all five are kept, the obstacle part's removals with them (P24).
 
-``inputs`` says what it reads: ``features``, the agent's own actor features, or
-``features+neighbours``, those and the states of the teammates it is linked to in the
-communication graph (:func:`neighbour_rows`: the rows the attention layers read over the same
-edges, so the restricted communication is kept). The mask's teammate part is a rule on those
-states, which the actor features hold only blurred by three attention layers (P24).
+``inputs`` says what it reads: ``features``, the agent's own actor features, and optionally
+(joined with ``+``, in this order) ``neighbours``, the states of the teammates it is linked to in
+the communication graph (:func:`neighbour_rows`: the rows the attention layers read over the same
+edges, so the restricted communication is kept), and ``obstacles``, the agent's own sensed
+obstacle rows, closest first, with its own position and velocity (:func:`obstacle_rows`: its own
+observation, read by the Multi-LSTM too). The mask's teammate part is a rule on the linked
+teammates' states and its obstacle part one on the sensed obstacles, which the actor features
+hold only blurred by the attention layers and the Multi-LSTM (P24, P25).
 """
 
 from __future__ import annotations
@@ -31,9 +34,18 @@ from torch import Tensor, nn
 from envs.formation.formation import N_ACTIONS
 from sb3_mafcoa.obs_utils import agent_index, own_rows
 
-VETO_INPUTS = ("features", "features+neighbours")
+VETO_INPUTS = (
+    "features",
+    "features+neighbours",
+    "features+obstacles",
+    "features+neighbours+obstacles",
+)
 #: columns per linked teammate in :func:`neighbour_rows`
 NEIGHBOUR_COLUMNS = 5
+#: columns per sensed obstacle in :func:`obstacle_rows` (its six observed ones and a 1)
+OBSTACLE_COLUMNS = 7
+#: columns of the agent's own state in :func:`obstacle_rows` (position, velocity)
+OWN_COLUMNS = 4
 
 VETO_HEAD_DEFAULTS: dict[str, Any] = {
     "net_arch": [128, 128],
@@ -113,6 +125,51 @@ def neighbour_rows(obs: dict[str, Tensor], n_agents: int) -> Tensor:
     order = distance.argsort(dim=-1)[:, : rows - 1]  # the agent's own row sorts last
     nearest = torch.gather(slots, 1, order[..., None].expand(-1, -1, NEIGHBOUR_COLUMNS))
     return nearest.reshape(batch, (rows - 1) * NEIGHBOUR_COLUMNS)
+
+
+def obstacle_rows(obs: dict[str, Tensor], n_agents: int) -> Tensor:
+    """The agent's own state and sensed obstacles as the veto head reads them,
+    ``(B, 4 + M * 7)`` for ``M`` rows of ``obstacles``: its position and velocity (the position
+    places the walls), then per sensed obstacle its six observed columns (relative position,
+    relative velocity, radius, surface distance) and a 1, closest first; zeros in the slots
+    beyond the sensed ones. Only the agent's own observation is read.
+
+    :param obs: the policy's preprocessed observation (``agent_index`` one-hot).
+    :param n_agents: rows of ``team_obs``.
+    """
+    own = own_rows(obs["team_obs"], agent_index(obs["agent_index"], n_agents))[:, 0:OWN_COLUMNS]
+    rows = obs["obstacles"]
+    real = obs["obstacle_mask"] > 0.5
+    slots = torch.cat([rows, torch.ones_like(rows[..., :1])], dim=-1) * real[..., None]
+    distance = rows[..., 5].masked_fill(~real, float("inf"))
+    order = distance.argsort(dim=-1, stable=True)
+    closest = torch.gather(slots, 1, order[..., None].expand(-1, -1, OBSTACLE_COLUMNS))
+    return torch.cat([own, closest.reshape(rows.shape[0], -1)], dim=-1)
+
+
+def extra_input_dim(inputs: str, n_agents: int, max_obstacles: int) -> int:
+    """Columns a head of ``inputs`` reads beside the actor features (:func:`extra_inputs`)."""
+    width = 0
+    if "neighbours" in inputs.split("+"):
+        width += (n_agents - 1) * NEIGHBOUR_COLUMNS
+    if "obstacles" in inputs.split("+"):
+        width += OWN_COLUMNS + max_obstacles * OBSTACLE_COLUMNS
+    return width
+
+
+def extra_inputs(inputs: str, obs: dict[str, Tensor], n_agents: int) -> list[Tensor]:
+    """What a head of ``inputs`` reads beside the actor features, in order: the
+    :func:`neighbour_rows`, then the :func:`obstacle_rows`, each where ``inputs`` names it.
+
+    :param obs: the policy's preprocessed observation.
+    """
+    parts = inputs.split("+")
+    out = []
+    if "neighbours" in parts:
+        out.append(neighbour_rows(obs, n_agents))
+    if "obstacles" in parts:
+        out.append(obstacle_rows(obs, n_agents))
+    return out
 
 
 def veto_parts(settings: dict[str, Any]) -> int:

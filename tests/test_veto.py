@@ -19,10 +19,13 @@ from sb3_mafcoa.safety import safe_actions, teammate_clear
 from sb3_mafcoa.veto import VetoRows, _Recorder, fit_net, fit_veto_head, gather
 from sb3_mafcoa.veto_net import (
     NEIGHBOUR_COLUMNS,
+    OBSTACLE_COLUMNS,
+    OWN_COLUMNS,
     VETO_HEAD_DEFAULTS,
     VetoNet,
     narrow,
     neighbour_rows,
+    obstacle_rows,
     validate_veto_head,
 )
 from tests.helpers import tiny_ppo
@@ -57,6 +60,7 @@ def test_settings_are_validated():
         ({"threshold": True}, "threshold"),
         ({"net_arch": [128, 0]}, "net_arch"),
         ({"net_arch": "128"}, "net_arch"),
+        ({"inputs": "obstacles+features"}, "veto_head.inputs"),
         ({"labels": {"lookahed": 6}}, "veto_head.labels"),
         ({"labels": {"acts": False}}, "veto_head.labels"),
         ({"inputs": "raw"}, "veto_head.inputs"),
@@ -137,6 +141,46 @@ def test_neighbour_rows_are_the_linked_teammates_nearest_first():
         [[0.0, -0.2, 3.0, 4.0, 1.0], [0.5, 0.0, 1.0, 2.0, 1.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
     )
     torch.testing.assert_close(rows, expected)
+
+
+def test_obstacle_rows_are_the_own_state_and_sensed_obstacles_closest_first():
+    n, m = 2, 4
+    team = torch.zeros(1, n, 8)
+    team[0, 1, 0:4] = torch.tensor([0.1, 0.2, 0.3, 0.4])
+    obstacles = torch.zeros(1, m, 6)
+    # as the env lays them out: real rows farthest first, closest last, then zero padding
+    obstacles[0, 0] = torch.tensor([0.5, 0.0, 1.0, 1.0, 0.1, 0.35])
+    obstacles[0, 1] = torch.tensor([0.0, 0.3, 2.0, 2.0, 0.1, 0.15])
+    mask = torch.tensor([[1.0, 1.0, 0.0, 0.0]])
+    obs = {"team_obs": team, "agent_index": torch.eye(n)[[1]], "obstacles": obstacles}
+    rows = obstacle_rows({**obs, "obstacle_mask": mask}, n)
+    assert rows.shape == (1, OWN_COLUMNS + m * OBSTACLE_COLUMNS)
+    torch.testing.assert_close(rows[0, :OWN_COLUMNS], torch.tensor([0.1, 0.2, 0.3, 0.4]))
+    slots = rows[0, OWN_COLUMNS:].reshape(m, OBSTACLE_COLUMNS)
+    torch.testing.assert_close(slots[0], torch.tensor([0.0, 0.3, 2.0, 2.0, 0.1, 0.15, 1.0]))
+    torch.testing.assert_close(slots[1], torch.tensor([0.5, 0.0, 1.0, 1.0, 0.1, 0.35, 1.0]))
+    assert not slots[2:].any()
+
+
+def test_an_obstacles_head_reads_its_own_sensed_obstacles():
+    settings = {"inputs": "features+neighbours+obstacles", "labels": {"teammates": "reach"}}
+    policy = load_with_veto_head(SOURCE, settings).policy
+    m = policy.observation_space["obstacles"].shape[0]
+    extra = 2 * NEIGHBOUR_COLUMNS + OWN_COLUMNS + m * OBSTACLE_COLUMNS
+    assert policy.veto_input_dim == policy.veto_feature_dim + extra
+    env = make_env("obstacles-3", n_obstacles=12)
+    observations, _ = env.reset(seed=3)
+    batch = stack_observations(observations, env.agents)
+    obs = obs_as_tensor(batch, "cpu")
+    prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
+    with torch.no_grad():
+        features = policy._actor_features(obs)
+        inputs = policy.veto_inputs(obs, features)
+    assert inputs.shape == (3, policy.veto_input_dim)
+    width = policy.veto_feature_dim
+    torch.testing.assert_close(inputs[:, :width], features[:, :width])
+    tail = torch.cat([neighbour_rows(prepared, 3), obstacle_rows(prepared, 3)], dim=-1)
+    torch.testing.assert_close(inputs[:, width:], tail)
 
 
 def test_a_two_part_head_narrows_its_obstacle_choice_as_the_mask_does():
