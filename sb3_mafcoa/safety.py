@@ -416,7 +416,10 @@ class SafetyMaskMixin(ActorCriticPolicy):
         self.veto_head = validate_veto_head(settings)
         assert self.veto_head is not None
         self.veto_net = VetoNet(
-            self.veto_input_dim, self.veto_head["net_arch"], veto_parts(self.veto_head)
+            self.veto_input_dim,
+            self.veto_head["net_arch"],
+            veto_parts(self.veto_head),
+            self.veto_head["members"],
         ).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:

@@ -116,8 +116,9 @@ def fit_net(
     batch_size: int = 4096,
 ) -> float:
     """Fit ``net`` from fresh weights (drawn from ``seed``) to the removal bits ``removed``:
-    class-balanced binary cross-entropy per action, Adam, ``epochs`` passes in minibatches.
-    Sets its standardisation and ``fitted``; returns the last epoch's mean loss.
+    class-balanced binary cross-entropy per action, Adam, ``epochs`` passes in minibatches; each
+    member of an ensemble on its own (member k's minibatch order from ``seed + k``). Sets its
+    standardisation and ``fitted``; returns the last epoch's mean loss (over the members).
 
     :raises ValueError: no rows, mismatched shapes, or no removal among the rows.
     """
@@ -135,24 +136,27 @@ def fit_net(
     net.std.copy_(x.std(0) + 1e-6)
     positive = y.mean(0).clamp(min=1e-6)
     loss_fn = nn.BCEWithLogitsLoss(pos_weight=(1 - positive) / positive)
-    optimizer = torch.optim.Adam(net.mlp.parameters(), lr=lr)
-    order = np.random.default_rng(seed)
     net.train()
-    epoch_loss = float("nan")
-    for _ in range(epochs):
-        total = 0.0
-        batches = np.array_split(order.permutation(len(x)), max(1, len(x) // batch_size))
-        for idx in batches:
-            index = torch.as_tensor(idx, device=device)
-            optimizer.zero_grad()
-            loss = loss_fn(net(x[index]), y[index])
-            loss.backward()
-            optimizer.step()
-            total += float(loss.detach())
-        epoch_loss = total / len(batches)
+    losses = []
+    for k, mlp in enumerate(net.members):
+        optimizer = torch.optim.Adam(mlp.parameters(), lr=lr)
+        order = np.random.default_rng(seed + k)
+        epoch_loss = float("nan")
+        for _ in range(epochs):
+            total = 0.0
+            batches = np.array_split(order.permutation(len(x)), max(1, len(x) // batch_size))
+            for idx in batches:
+                index = torch.as_tensor(idx, device=device)
+                optimizer.zero_grad()
+                loss = loss_fn(mlp(net.standardise(x[index])), y[index])
+                loss.backward()
+                optimizer.step()
+                total += float(loss.detach())
+            epoch_loss = total / len(batches)
+        losses.append(epoch_loss)
     net.eval()
     net.fitted.fill_(True)
-    return epoch_loss
+    return float(np.mean(losses))
 
 
 def gather(

@@ -54,6 +54,8 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     "labels": {"teammates": "none"},
     # what the head reads (VETO_INPUTS)
     "inputs": "features",
+    # MLPs fitted on the same rows from different seeds, their flag probabilities averaged (P25)
+    "members": 1,
 }
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
 
@@ -87,6 +89,9 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
     if not 0 < threshold < 1:
         raise ValueError(f"veto_head.threshold={threshold!r}: need a number in (0, 1)")
     out["threshold"] = float(threshold)
+    members = out["members"]
+    if isinstance(members, bool) or not isinstance(members, int) or members < 1:
+        raise ValueError(f"veto_head.members={members!r}: need an integer >= 1")
     if out["inputs"] not in VETO_INPUTS:
         raise ValueError(f"veto_head.inputs={out['inputs']!r}: choose one of {list(VETO_INPUTS)}")
     from sb3_mafcoa.safety import validate_safety_mask  # safety imports this module
@@ -186,9 +191,19 @@ def narrow(keep: Tensor, clear: Tensor) -> Tensor:
     return torch.where(both.any(dim=-1, keepdim=True), both, keep)
 
 
+def _mlp(in_dim: int, net_arch: list[int], out_dim: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for size in net_arch:
+        layers += [nn.Linear(in_dim, size), nn.ReLU()]
+        in_dim = size
+    return nn.Sequential(*layers, nn.Linear(in_dim, out_dim))
+
+
 class VetoNet(nn.Module):
     """Standardised features -> MLP (ReLU) -> ``parts * N_ACTIONS`` veto logits (the obstacle
-    part's five, then the teammate part's, if any).
+    part's five, then the teammate part's, if any); with ``members`` > 1, that many MLPs whose
+    flag probabilities are averaged (an ensemble: each is fitted on the same rows from its own
+    seed, P25).
 
     The standardisation (``mean``, ``std``) and ``fitted`` are buffers, saved with the weights;
     :meth:`keep` refuses to act before a fit has set ``fitted``.
@@ -196,32 +211,53 @@ class VetoNet(nn.Module):
     :param in_dim: width of the features read.
     :param net_arch: hidden layer sizes.
     :param parts: 1, or 2 with a teammate part (:func:`veto_parts`).
+    :param members: MLPs in the ensemble.
     """
 
-    def __init__(self, in_dim: int, net_arch: list[int], parts: int = 1) -> None:
+    def __init__(self, in_dim: int, net_arch: list[int], parts: int = 1, members: int = 1) -> None:
         super().__init__()
         if parts not in (1, 2):
             raise ValueError(f"VetoNet: parts={parts!r}: need 1 or 2")
+        if members < 1:
+            raise ValueError(f"VetoNet: members={members!r}: need at least 1")
         self.parts = parts
         self.register_buffer("mean", torch.zeros(in_dim))
         self.register_buffer("std", torch.ones(in_dim))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
-        layers: list[nn.Module] = []
-        for size in net_arch:
-            layers += [nn.Linear(in_dim, size), nn.ReLU()]
-            in_dim = size
-        self.mlp = nn.Sequential(*layers, nn.Linear(in_dim, parts * N_ACTIONS))
+        # the first member keeps the name ``mlp``, so one-member zips load as they always did
+        self.mlp = _mlp(in_dim, net_arch, parts * N_ACTIONS)
+        self.more_members = nn.ModuleList(
+            _mlp(in_dim, net_arch, parts * N_ACTIONS) for _ in range(members - 1)
+        )
+
+    @property
+    def members(self) -> list[nn.Sequential]:
+        """The ensemble's MLPs, the first one ``mlp``."""
+        return [self.mlp, *self.more_members]
+
+    def standardise(self, features: Tensor) -> Tensor:
+        return (features - self.mean) / self.std
+
+    def probabilities(self, features: Tensor) -> Tensor:
+        """The flag probabilities ``(B, parts * N_ACTIONS)``, averaged over the members."""
+        z = self.standardise(features)
+        return torch.stack([torch.sigmoid(mlp(z)) for mlp in self.members]).mean(0)
 
     def forward(self, features: Tensor) -> Tensor:
-        return self.mlp((features - self.mean) / self.std)
+        """The veto logits: the MLP's, or with several members the logits of their mean
+        probabilities."""
+        if not self.more_members:
+            return self.mlp(self.standardise(features))
+        return torch.logit(self.probabilities(features), eps=1e-7)
 
     def reset(self, seed: int) -> None:
         """Fresh weights drawn from ``seed`` (PyTorch's default initialisation), unfitted."""
         generator_state = torch.random.get_rng_state()
         torch.manual_seed(seed)
-        for module in self.mlp:
-            if isinstance(module, nn.Linear):
-                module.reset_parameters()
+        for mlp in self.members:
+            for module in mlp:
+                if isinstance(module, nn.Linear):
+                    module.reset_parameters()
         torch.random.set_rng_state(generator_state)
         self.fitted.fill_(False)
 
@@ -235,7 +271,7 @@ class VetoNet(nn.Module):
                 "the policy's veto_head is not fitted: fit it with sb3_mafcoa.veto.fit_veto_head "
                 "(python -m sb3_mafcoa veto) before acting, or load the policy without it"
             )
-        flagged = torch.sigmoid(self(features)) > settings["threshold"]
+        flagged = self.probabilities(features) > settings["threshold"]
         obstacle = flagged[..., :N_ACTIONS]
         keep = ~obstacle | obstacle.all(dim=-1, keepdim=True)
         return keep if self.parts == 1 else narrow(keep, ~flagged[..., N_ACTIONS:])

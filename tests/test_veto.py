@@ -92,6 +92,33 @@ def test_fit_net_learns_a_rule_deterministically():
         fit_net(VetoNet(8, [4]), x, np.zeros_like(y))
 
 
+def test_an_ensemble_head_averages_its_members_fitted_from_their_own_seeds():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(3000, 6)).astype(np.float32)
+    y = np.zeros((3000, 5), dtype=bool)
+    y[:, 2] = x[:, 0] - x[:, 3] > 0.8
+    single, pair = VetoNet(6, [16]), VetoNet(6, [16], members=2)
+    fit_net(single, x, y, epochs=8, seed=5, batch_size=256)
+    fit_net(pair, x, y, epochs=8, seed=5, batch_size=256)
+    # the first member is the one-member head fitted from the same seed; the second differs
+    for a, b in zip(single.mlp.state_dict().values(), pair.mlp.state_dict().values()):
+        assert torch.equal(a, b)
+    assert not torch.equal(pair.mlp[0].weight, pair.more_members[0][0].weight)
+    test = torch.as_tensor(rng.normal(size=(500, 6)).astype(np.float32))
+    with torch.no_grad():
+        z = pair.standardise(test)
+        mean = (torch.sigmoid(pair.mlp(z)) + torch.sigmoid(pair.more_members[0](z))) / 2
+        torch.testing.assert_close(pair.probabilities(test), mean)
+        torch.testing.assert_close(torch.sigmoid(pair(test)), mean, atol=1e-6, rtol=1e-5)
+        keep = pair.keep(test, {"threshold": 0.5})
+    flagged = mean[:, :5] > 0.5
+    assert torch.equal(keep, ~flagged | flagged.all(dim=-1, keepdim=True))
+    policy = load_with_veto_head(SOURCE, {"members": 3}).policy
+    assert len(policy.veto_net.members) == 3
+    with pytest.raises(ValueError, match="veto_head.members"):
+        validate_veto_head({"members": 0})
+
+
 def test_an_unfitted_head_refuses_to_act():
     model = load_with_veto_head(SOURCE, {})
     env = make_env("obstacles-3", n_obstacles=6)
