@@ -33,9 +33,12 @@ from sb3_mafcoa.safety import safe_actions  # noqa: E402
 from sb3_mafcoa.veto_net import narrow  # noqa: E402
 
 
-def compose(obstacle: PPO | None, teammate: PPO) -> PPO:
-    """``teammate`` acting through ``obstacle``'s obstacle part (the hand-written one where ``None``) and its own
-    teammate part."""
+def compose(
+    obstacle: PPO | None, teammate: PPO, hand_margin: float = 0.0, hand_lookahead: int | None = None
+) -> PPO:
+    """``teammate`` acting through ``obstacle``'s obstacle part (the hand-written one where ``None``, with
+    ``hand_margin`` of extra clearance and ``hand_lookahead`` steps, default the labels') and its own teammate
+    part."""
     policy = teammate.policy
     if policy.veto_net.parts != 2:
         raise ValueError("--teammate needs a two-part head")
@@ -47,7 +50,9 @@ def compose(obstacle: PPO | None, teammate: PPO) -> PPO:
             ):
                 raise ValueError(f"the two heads sit on different students: {name} differs")
     n_agents = policy.observation_space["team_obs"].shape[0]
-    hand = {**policy.veto_head["labels"], "teammates": "none"}
+    hand = {**policy.veto_head["labels"], "teammates": "none", "margin": hand_margin}
+    if hand_lookahead is not None:
+        hand["lookahead"] = hand_lookahead
 
     def acting_keep(self, obs, features, mask_keep=None, use_head=True):
         if obstacle is None:
@@ -64,22 +69,10 @@ def compose(obstacle: PPO | None, teammate: PPO) -> PPO:
     return teammate
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument(
-        "--obstacle",
-        default="sb3_mafcoa/checkpoints/mafcoa-veto_obstacles-6.zip",
-        help="a zip with a fitted head, or 'hand' for the hand-written obstacle part",
-    )
-    ap.add_argument("--teammate", default="sb3_mafcoa/checkpoints/mafcoa-veto2_obstacles-6.zip")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[20000, 7100, 40000])
-    ap.add_argument("--episodes", type=int, default=300)
-    ap.add_argument("--obstacles", type=int, default=12)
-    args = ap.parse_args()
-    torch.set_num_threads(1)
-    obstacle = None if args.obstacle == "hand" else PPO.load(args.obstacle, device="cpu")
-    model = compose(obstacle, PPO.load(args.teammate, device="cpu"))
+def evaluate_sets(model: PPO, args: argparse.Namespace, lookahead: int | None) -> None:
+    """One JSON line per set of ``args.seeds``."""
     n_agents = model.observation_space["team_obs"].shape[0]
+    hand = args.obstacle == "hand"
     for first in args.seeds:
         t0 = time.perf_counter()
         results = run_episodes_batched(
@@ -91,6 +84,8 @@ def main() -> None:
         row = {
             "obstacle": args.obstacle,
             "teammate": args.teammate,
+            "hand_margin": args.hand_margin if hand else None,
+            "hand_lookahead": lookahead if hand else None,
             "obstacles": args.obstacles,
             "seed": first,
             "episodes": args.episodes,
@@ -98,6 +93,33 @@ def main() -> None:
             "wall_s": round(time.perf_counter() - t0, 1),
         }
         print(json.dumps(row), flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument(
+        "--obstacle",
+        default="sb3_mafcoa/checkpoints/mafcoa-veto_obstacles-6.zip",
+        help="a zip with a fitted head, or 'hand' for the hand-written obstacle part",
+    )
+    ap.add_argument("--teammate", default="sb3_mafcoa/checkpoints/mafcoa-veto2_obstacles-6.zip")
+    ap.add_argument("--hand-margin", type=float, default=0.0, help="margin of --obstacle hand")
+    ap.add_argument(
+        "--hand-lookahead",
+        type=int,
+        nargs="+",
+        default=[None],
+        help="lookaheads of --obstacle hand",
+    )
+    ap.add_argument("--seeds", type=int, nargs="+", default=[20000, 7100, 40000])
+    ap.add_argument("--episodes", type=int, default=300)
+    ap.add_argument("--obstacles", type=int, default=12)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    for lookahead in args.hand_lookahead:
+        obstacle = None if args.obstacle == "hand" else PPO.load(args.obstacle, device="cpu")
+        teammate = PPO.load(args.teammate, device="cpu")
+        evaluate_sets(compose(obstacle, teammate, args.hand_margin, lookahead), args, lookahead)
 
 
 if __name__ == "__main__":
