@@ -267,6 +267,7 @@ def cmd_veto(args: argparse.Namespace) -> int:
         round_obstacles=args.round_obstacles,
         epochs=args.epochs,
         seed=args.seed,
+        deep_weight=args.deep_weight,
     )
     report = fit_veto_head(model, scenario, **fit)
     flags = " ".join(
@@ -560,6 +561,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=5, help="passes over the rows per fit")
     p.add_argument(
         "--seed", type=int, default=0, help="the head's initialisation and minibatch order"
+    )
+    p.add_argument(
+        "--deep-weight",
+        type=float,
+        default=1.0,
+        help="loss weight of the obstacle removals the 1-step rule does not make (default 1)",
     )
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.add_argument(

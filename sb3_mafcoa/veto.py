@@ -17,6 +17,9 @@ the policy's own states, DAgger-style:
   current head, adds those rows and refits the head from scratch.
 
 Episode seeds count up from ``first_seed`` (50000, apart from every evaluation set in the docs).
+``deep_weight`` weighs the obstacle part's deep removals (the actions the rule removes and the
+exact 1-step rule keeps: those that collide only later) that many times in the loss; they are
+0.03% of the actions and decide most of the mask's gain over the 1-step rule (P25, P26).
 The class-balanced binary cross-entropy is written here rather than taken from a library:
 ``torch.nn.BCEWithLogitsLoss`` with ``pos_weight`` is the loss; the loop around it is ten lines.
 """
@@ -48,17 +51,22 @@ def _say(line: str) -> None:
 
 @dataclass
 class VetoRows:
-    """The rows a head is fitted on: actor features, the rule's removals, the policy's choice."""
+    """The rows a head is fitted on: actor features, the rule's removals, the policy's choice,
+    and which removals are deep (:func:`deep_removals`)."""
 
     features: list[np.ndarray] = field(default_factory=list)
     removed: list[np.ndarray] = field(default_factory=list)
     chosen: list[np.ndarray] = field(default_factory=list)
+    deep: list[np.ndarray] = field(default_factory=list)
 
     def __len__(self) -> int:
         return sum(len(f) for f in self.features)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         return np.concatenate(self.features), np.concatenate(self.removed)
+
+    def deep_bits(self) -> np.ndarray:
+        return np.concatenate(self.deep)
 
 
 def veto_labels(
@@ -74,6 +82,28 @@ def veto_labels(
     teammate = {k: labels[k] for k in ("agent_radius", "step_size", "teammate_margin")}
     near = ~teammate_clear(obs, n_agents, labels["teammates"], **teammate)
     return torch.cat([removed, near], dim=-1)
+
+
+def deep_removals(
+    obs: dict[str, torch.Tensor], n_agents: int, labels: dict[str, Any]
+) -> torch.Tensor:
+    """Which of :func:`veto_labels`' bits ``(B, parts * 5)`` are deep removals: obstacle-part
+    removals that the 1-step rule (the same ``labels`` at ``lookahead: 1``) keeps; the teammate
+    part's bits never are."""
+    obstacle = {**labels, "teammates": "none"}
+    removed = ~safe_actions(obs, n_agents, **obstacle)
+    deep = removed & safe_actions(obs, n_agents, **{**obstacle, "lookahead": 1})
+    if labels["teammates"] == "none":
+        return deep
+    return torch.cat([deep, torch.zeros_like(deep)], dim=-1)
+
+
+def loss_weights(deep: np.ndarray, deep_weight: float) -> np.ndarray | None:
+    """Per-bit loss weights: ``deep_weight`` on the deep removals, 1 elsewhere (``None`` where
+    ``deep_weight`` is 1, so the fit is the plain class-balanced loss)."""
+    if deep_weight == 1.0:
+        return None
+    return np.where(deep, deep_weight, 1.0).astype(np.float32)
 
 
 class _Recorder:
@@ -102,6 +132,7 @@ class _Recorder:
         actions = policy._distribution(logits, keep).get_actions(deterministic=deterministic)
         self.rows.features.append(policy.veto_inputs(obs, features).cpu().numpy())
         self.rows.removed.append(veto_labels(prepared, self.n_agents, self.labels).cpu().numpy())
+        self.rows.deep.append(deep_removals(prepared, self.n_agents, self.labels).cpu().numpy())
         self.rows.chosen.append(actions.cpu().numpy())
         return actions.cpu().numpy(), None
 
@@ -114,9 +145,11 @@ def fit_net(
     seed: int = 0,
     lr: float = 1e-3,
     batch_size: int = 4096,
+    weights: np.ndarray | None = None,
 ) -> float:
     """Fit ``net`` from fresh weights (drawn from ``seed``) to the removal bits ``removed``:
-    class-balanced binary cross-entropy per action, Adam, ``epochs`` passes in minibatches; each
+    class-balanced binary cross-entropy per action (times ``weights``, one per bit, where given),
+    Adam, ``epochs`` passes in minibatches; each
     member of an ensemble on its own (member k's minibatch order from ``seed + k``). Sets its
     standardisation and ``fitted``; returns the last epoch's mean loss (over the members).
 
@@ -124,6 +157,8 @@ def fit_net(
     """
     if len(features) == 0 or len(features) != len(removed):
         raise ValueError(f"fit_net: {len(features)} feature rows for {len(removed)} label rows")
+    if weights is not None and weights.shape != removed.shape:
+        raise ValueError(f"fit_net: weights of shape {weights.shape} for labels {removed.shape}")
     if not removed.any():
         raise ValueError("fit_net: the rule removes no action on these rows; nothing to learn")
     if epochs < 1 or batch_size < 1:
@@ -136,6 +171,8 @@ def fit_net(
     net.std.copy_(x.std(0) + 1e-6)
     positive = y.mean(0).clamp(min=1e-6)
     loss_fn = nn.BCEWithLogitsLoss(pos_weight=(1 - positive) / positive)
+    bit_loss = nn.BCEWithLogitsLoss(pos_weight=(1 - positive) / positive, reduction="none")
+    w = None if weights is None else torch.as_tensor(weights, dtype=torch.float32, device=device)
     net.train()
     losses = []
     for k, mlp in enumerate(net.members):
@@ -148,7 +185,11 @@ def fit_net(
             for idx in batches:
                 index = torch.as_tensor(idx, device=device)
                 optimizer.zero_grad()
-                loss = loss_fn(mlp(net.standardise(x[index])), y[index])
+                logits = mlp(net.standardise(x[index]))
+                if w is None:
+                    loss = loss_fn(logits, y[index])
+                else:
+                    loss = (bit_loss(logits, y[index]) * w[index]).mean()
                 loss.backward()
                 optimizer.step()
                 total += float(loss.detach())
@@ -183,6 +224,7 @@ def fit_veto_head(
     epochs: int = 5,
     seed: int = 0,
     first_seed: int = FIRST_SEED,
+    deep_weight: float = 1.0,
     log: Callable[[str], None] | None = _say,
 ) -> list[dict[str, Any]]:
     """Fit ``model``'s veto head (module docstring); one dict of figures per round.
@@ -198,6 +240,7 @@ def fit_veto_head(
     :param epochs: passes over the rows per fit.
     :param seed: the head's initialisation and minibatch order.
     :param first_seed: the first episode seed.
+    :param deep_weight: the loss weight of the deep removals (module docstring; 1: none).
     :param log: where progress lines go (``None``: nowhere).
     :raises ValueError: no head to fit, a team-size mismatch, a label rule that contradicts the
         env, or a count out of range.
@@ -220,6 +263,8 @@ def fit_veto_head(
     for name, value in counts.items():
         if value < 1:
             raise ValueError(f"fit_veto_head: {name}={value}: must be >= 1")
+    if not deep_weight > 0:
+        raise ValueError(f"fit_veto_head: deep_weight={deep_weight}: must be > 0")
     if rounds < 0 or not gather_obstacles or any(k < 1 for k in gather_obstacles):
         raise ValueError(
             f"fit_veto_head: rounds={rounds}, gather_obstacles={list(gather_obstacles)}: "
@@ -244,7 +289,8 @@ def fit_veto_head(
             next_seed += count
         gather_s = time.perf_counter() - start
         features, removed = rows.arrays()
-        loss = fit_net(policy.veto_net, features, removed, epochs, seed)
+        weights = loss_weights(rows.deep_bits(), deep_weight)
+        loss = fit_net(policy.veto_net, features, removed, epochs, seed, weights=weights)
         entry = {
             "round": k,
             "episodes": sum(c for _, c in batches),
@@ -253,6 +299,7 @@ def fit_veto_head(
             "new_rows": len(rows) - before,
             "rows": len(rows),
             "removed_share": float(removed.mean()),
+            "deep_share": float(rows.deep_bits().mean()),
             "fit_loss": loss,
             "gather_s": round(gather_s, 1),
             "fit_s": round(time.perf_counter() - start - gather_s, 1),

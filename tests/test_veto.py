@@ -16,7 +16,15 @@ from sb3_mafcoa.evaluation import run_episodes_batched, stack_observations
 from sb3_mafcoa.model_io import load_with_veto_head
 from sb3_mafcoa.pretrained import pretrained_path
 from sb3_mafcoa.safety import safe_actions, teammate_clear
-from sb3_mafcoa.veto import VetoRows, _Recorder, fit_net, fit_veto_head, gather
+from sb3_mafcoa.veto import (
+    VetoRows,
+    _Recorder,
+    deep_removals,
+    fit_net,
+    fit_veto_head,
+    gather,
+    loss_weights,
+)
 from sb3_mafcoa.veto_net import (
     NEIGHBOUR_COLUMNS,
     OBSTACLE_COLUMNS,
@@ -92,6 +100,58 @@ def test_fit_net_learns_a_rule_deterministically():
         fit_net(VetoNet(8, [4]), x, np.zeros_like(y))
 
 
+def test_weights_make_a_fit_learn_its_rare_rows():
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(6000, 6)).astype(np.float32)
+    y = np.zeros((6000, 5), dtype=bool)
+    y[:, 1] = x[:, 0] > 0.5
+    rare = (x[:, 1] > 2.5) & ~y[:, 1]  # 22 rows removed by a second, rare rule
+    y[:, 1] |= rare
+    deep = np.zeros_like(y)
+    deep[:, 1] = rare
+    assert loss_weights(deep, 1.0) is None
+    weights = loss_weights(deep, 30.0)
+    assert weights[rare, 1].tolist() == [30.0] * rare.sum() and (weights[~deep] == 1).all()
+    test = rng.normal(size=(20000, 6)).astype(np.float32)
+    rare_test = (test[:, 1] > 2.5) & (test[:, 0] <= 0.5)
+    recall = []
+    for w in (None, weights):
+        net = VetoNet(6, [16])
+        fit_net(net, x, y, epochs=10, seed=0, batch_size=256, weights=w)
+        with torch.no_grad():
+            flagged = net.probabilities(torch.as_tensor(test))[:, 1].numpy() > 0.5
+        recall.append(flagged[rare_test].mean())
+    assert recall[0] < 0.4 and recall[1] > 0.7, recall
+    with pytest.raises(ValueError, match="weights of shape"):
+        fit_net(VetoNet(6, [4]), x, y, weights=weights[:10])
+
+
+def test_deep_removals_are_the_removals_the_one_step_rule_keeps(vetoed):
+    model, _ = vetoed
+    policy = model.policy
+    labels = {**policy.veto_head["labels"], "teammates": "reach"}
+    rows = []
+
+    class Spy:
+        def predict(self, observation, deterministic=True):
+            rows.append(observation)
+            return model.predict(observation, deterministic=deterministic)
+
+    run_episodes_batched(lambda: make_env("obstacles-3", n_obstacles=24), Spy(), 7, 4)
+    batch = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
+    prepared = preprocess_obs(
+        obs_as_tensor(batch, "cpu"), policy.observation_space, normalize_images=False
+    )
+    deep = deep_removals(prepared, 3, labels)
+    removed = ~safe_actions(prepared, 3, **{**labels, "teammates": "none"})
+    one_step = ~safe_actions(prepared, 3, **{**labels, "teammates": "none", "lookahead": 1})
+    assert deep.shape == (len(removed), 10) and not deep[:, 5:].any()
+    assert torch.equal(deep[:, :5], removed & ~one_step)
+    assert deep.any(), "no deep removal in these scenes: the test needs denser ones"
+    obstacle_only = deep_removals(prepared, 3, {**labels, "teammates": "none"})
+    assert torch.equal(obstacle_only, deep[:, :5])
+
+
 def test_an_ensemble_head_averages_its_members_fitted_from_their_own_seeds():
     rng = np.random.default_rng(1)
     x = rng.normal(size=(3000, 6)).astype(np.float32)
@@ -133,6 +193,7 @@ def test_fit_report_and_labels(vetoed):
     assert report[0]["obstacles"] == [24] and report[1]["obstacles"] == [12]
     assert report[1]["rows"] == report[0]["rows"] + report[1]["new_rows"]
     assert 0 < report[0]["removed_share"] < 0.5
+    assert 0 <= report[0]["deep_share"] < report[0]["removed_share"]
     assert bool(model.policy.veto_net.fitted)
     # the recorded labels are the hand-written obstacle part's removals on the recorded rows
     rows = VetoRows()
@@ -153,6 +214,9 @@ def test_fit_report_and_labels(vetoed):
     expected = ~safe_actions(prepared, 3, teammates="none").numpy()
     np.testing.assert_array_equal(np.concatenate(rows.removed), expected)
     assert expected.any()
+    np.testing.assert_array_equal(
+        rows.deep_bits(), deep_removals(prepared, 3, policy.veto_head["labels"]).numpy()
+    )
 
 
 def test_neighbour_rows_are_the_linked_teammates_nearest_first():
@@ -363,6 +427,8 @@ def test_fit_veto_head_refuses_bad_input():
         fit_veto_head(model, "obstacles-6", log=None, **TINY)
     with pytest.raises(ValueError, match="episodes=0"):
         fit_veto_head(model, "obstacles-3", log=None, **{**TINY, "episodes": 0})
+    with pytest.raises(ValueError, match="deep_weight=0"):
+        fit_veto_head(model, "obstacles-3", log=None, deep_weight=0, **TINY)
     with pytest.raises(ValueError, match="veto_head.labels.agent_radius"):
         bad = load_with_veto_head(SOURCE, {"labels": {"agent_radius": 0.2}})
         fit_veto_head(bad, "obstacles-3", log=None, **TINY)
@@ -377,12 +443,15 @@ def test_veto_cli(vetoed, tmp_path, capsys):
     assert cli_main(["veto", source, "--out", str(out), "--set", "threshold=2"]) == 2
     assert "veto_head.threshold=2" in capsys.readouterr().err
     args = ["--episodes", "3", "--gather-obstacles", "24", "--rounds", "0", "--epochs", "1"]
-    assert cli_main(["veto", source, "--out", str(out), *args, "--set", "threshold=0.4"]) == 0
+    deep = ["--deep-weight", "4"]
+    assert (
+        cli_main(["veto", source, "--out", str(out), *args, *deep, "--set", "threshold=0.4"]) == 0
+    )
     captured = capsys.readouterr()
     assert "veto round 0: fitted on" in captured.out
     record = json.loads(out.with_suffix(".json").read_text())
     assert record["veto_head"]["threshold"] == 0.4 and len(record["rounds"]) == 1
-    assert "--set threshold=0.4 --out" in record["command"]
+    assert "--deep-weight 4.0 --set threshold=0.4 --out" in record["command"]
     assert PPO.load(out, device="cpu").policy.veto_head["threshold"] == 0.4
     assert cli_main(["veto", str(out), "--out", str(tmp_path / "w.zip"), *args]) == 2
     assert "already holds a veto head" in capsys.readouterr().err

@@ -6,7 +6,12 @@ hand-written obstacle part (``teammates: none``) at lookaheads 1, 2 and 6: the s
 flags (its recall), split into the removals that appear at depth 1 and those that appear only deeper, and the share
 of the actions the 6-step rule keeps that the head flags. Also counts the agent-steps where the actor's own choice
 (before any restriction) is one the 6-step rule removes ("fatal") and how many of those the head flags, and the
-agent-steps where the action taken (behind the head) is one the 1-step or the 6-step rule removes. One JSON line.
+agent-steps where the action taken (behind the head) is one the 1-step or the 6-step rule removes; of those taken
+at depth 1 (thirty-fifth session, P26), how many the head flagged (taken anyway: it flagged all five) and the
+quartiles of the head's flag probability for them (confident misses, or misses at the threshold?). The 1-step rule
+never removes all five (where every action collides it keeps them all), so each of those had a clear alternative.
+On the agent-steps where the head flags all five: how many, in how many the 1-step rule removes some action, and in
+how many of those the least-flagged action is one the 1-step rule keeps. One JSON line.
 
     python scripts/probes/p25/flag_depths.py --model sb3_mafcoa/checkpoints/mafcoa-veto2_obstacles-6.zip
 """
@@ -45,7 +50,7 @@ def main() -> None:
     n_agents = policy.observation_space["team_obs"].shape[0]
     labels = {**policy.veto_head["labels"], "teammates": "none"}
     records: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("flag", "d1", "d2", "d6", "own", "taken")
+        k: [] for k in ("flag", "prob", "d1", "d2", "d6", "own", "taken")
     }
 
     class Spy:
@@ -57,6 +62,7 @@ def main() -> None:
                 logits = policy.action_net(policy.mlp_extractor.forward_actor(features))
             prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
             records["flag"].append((prob[:, :N_ACTIONS] > policy.veto_head["threshold"]).numpy())
+            records["prob"].append(prob[:, :N_ACTIONS].numpy())
             for name, depth in (("d1", 1), ("d2", 2), ("d6", 6)):
                 keep = safe_actions(prepared, n_agents, **{**labels, "lookahead": depth})
                 records[name].append(~keep.numpy())
@@ -68,7 +74,9 @@ def main() -> None:
     results = run_episodes_batched(
         lambda: make_env(f"obstacles-{n_agents}", n_obstacles=12), Spy(), args.seed, args.episodes
     )
-    flag, d1, d2, d6 = (np.concatenate(records[k]) for k in ("flag", "d1", "d2", "d6"))
+    flag, prob, d1, d2, d6 = (
+        np.concatenate(records[k]) for k in ("flag", "prob", "d1", "d2", "d6")
+    )
     own, taken = np.concatenate(records["own"]), np.concatenate(records["taken"])
     rows = np.arange(len(own))
 
@@ -76,6 +84,8 @@ def main() -> None:
         return round(float(flag[removed].mean()), 4) if removed.any() else None
 
     fatal = d6[rows, own]
+    every = flag.all(-1)
+    least = prob.argmin(-1)
     print(
         json.dumps(
             {
@@ -98,6 +108,16 @@ def main() -> None:
                 "fatal_at_depth1": int(d1[rows, own][fatal].sum()),
                 "taken_removed_d1": int(d1[rows, taken].sum()),
                 "taken_removed_d6": int(d6[rows, taken].sum()),
+                "taken_removed_d1_flagged": int((d1[rows, taken] & flag[rows, taken]).sum()),
+                "taken_removed_d1_prob_quartiles": [
+                    round(float(q), 4)
+                    for q in np.quantile(prob[rows, taken][d1[rows, taken]], [0.25, 0.5, 0.75])
+                ]
+                if d1[rows, taken].any()
+                else None,
+                "all_flagged_steps": int(every.sum()),
+                "all_flagged_d1_removes": int((every & d1.any(-1)).sum()),
+                "all_flagged_least_kept_d1": int((every & d1.any(-1) & ~d1[rows, least]).sum()),
             }
         ),
         flush=True,
