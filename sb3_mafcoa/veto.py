@@ -37,6 +37,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.preprocessing import preprocess_obs
 from torch import nn
 
+from envs.formation.formation import N_ACTIONS
 from envs.scenarios import make_env, scenario_config
 from sb3_mafcoa.evaluation import run_episodes_batched
 from sb3_mafcoa.safety import SafetyMaskMixin, safe_actions, safety_mask_for_env, teammate_clear
@@ -85,13 +86,21 @@ def veto_labels(
 
 
 def deep_removals(
-    obs: dict[str, torch.Tensor], n_agents: int, labels: dict[str, Any]
+    obs: dict[str, torch.Tensor],
+    n_agents: int,
+    labels: dict[str, Any],
+    removed: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Which of :func:`veto_labels`' bits ``(B, parts * 5)`` are deep removals: obstacle-part
     removals that the 1-step rule (the same ``labels`` at ``lookahead: 1``) keeps; the teammate
-    part's bits never are."""
+    part's bits never are.
+
+    :param removed: the obstacle part's removals ``(B, 5)`` where already known (the first five
+        of :func:`veto_labels`), so the full search is not run twice.
+    """
     obstacle = {**labels, "teammates": "none"}
-    removed = ~safe_actions(obs, n_agents, **obstacle)
+    if removed is None:
+        removed = ~safe_actions(obs, n_agents, **obstacle)
     deep = removed & safe_actions(obs, n_agents, **{**obstacle, "lookahead": 1})
     if labels["teammates"] == "none":
         return deep
@@ -131,8 +140,10 @@ class _Recorder:
         keep = policy.acting_keep(obs, features, use_head=bool(policy.veto_net.fitted))
         actions = policy._distribution(logits, keep).get_actions(deterministic=deterministic)
         self.rows.features.append(policy.veto_inputs(obs, features).cpu().numpy())
-        self.rows.removed.append(veto_labels(prepared, self.n_agents, self.labels).cpu().numpy())
-        self.rows.deep.append(deep_removals(prepared, self.n_agents, self.labels).cpu().numpy())
+        target = veto_labels(prepared, self.n_agents, self.labels)
+        deep = deep_removals(prepared, self.n_agents, self.labels, removed=target[:, :N_ACTIONS])
+        self.rows.removed.append(target.cpu().numpy())
+        self.rows.deep.append(deep.cpu().numpy())
         self.rows.chosen.append(actions.cpu().numpy())
         return actions.cpu().numpy(), None
 

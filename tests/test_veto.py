@@ -147,6 +147,7 @@ def test_deep_removals_are_the_removals_the_one_step_rule_keeps(vetoed):
     one_step = ~safe_actions(prepared, 3, **{**labels, "teammates": "none", "lookahead": 1})
     assert deep.shape == (len(removed), 10) and not deep[:, 5:].any()
     assert torch.equal(deep[:, :5], removed & ~one_step)
+    assert torch.equal(deep_removals(prepared, 3, labels, removed=removed), deep)
     assert deep.any(), "no deep removal in these scenes: the test needs denser ones"
     obstacle_only = deep_removals(prepared, 3, {**labels, "teammates": "none"})
     assert torch.equal(obstacle_only, deep[:, :5])
