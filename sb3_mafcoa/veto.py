@@ -160,9 +160,9 @@ def fit_net(
 ) -> float:
     """Fit ``net`` from fresh weights (drawn from ``seed``) to the removal bits ``removed``:
     class-balanced binary cross-entropy per action (times ``weights``, one per bit, where given),
-    Adam, ``epochs`` passes in minibatches; each
-    member of an ensemble on its own (member k's minibatch order from ``seed + k``). Sets its
-    standardisation and ``fitted``; returns the last epoch's mean loss (over the members).
+    Adam, ``epochs`` passes in minibatches; each member of an ensemble on its own (member k's
+    minibatch order from ``seed + k``). Sets its standardisation and ``fitted``; returns the last
+    epoch's mean loss (over the members, weighted where ``weights`` are given).
 
     :raises ValueError: no rows, mismatched shapes, or no removal among the rows.
     """
