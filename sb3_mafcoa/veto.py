@@ -182,6 +182,8 @@ def fit_net(
     net.std.copy_(x.std(0) + 1e-6)
     positive = y.mean(0).clamp(min=1e-6)
     loss_fn = nn.BCEWithLogitsLoss(pos_weight=(1 - positive) / positive)
+    # the unweighted fit keeps the mean-reduced loss: its gradients differ in the last bits from
+    # mean() over the per-bit loss, and the shipped heads are remade from their commands bit for bit
     bit_loss = nn.BCEWithLogitsLoss(pos_weight=(1 - positive) / positive, reduction="none")
     w = None if weights is None else torch.as_tensor(weights, dtype=torch.float32, device=device)
     net.train()

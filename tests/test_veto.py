@@ -56,6 +56,26 @@ def _rows(model, seed=7, episodes=2, n_obstacles=24):
     return rows
 
 
+def _played(predict, policy, n_obstacles, seed, episodes):
+    """Play ``episodes`` of obstacles-3 from ``seed`` through ``predict`` (a ``predict`` method);
+    the observations it saw, stacked, and preprocessed for ``policy``."""
+    seen = []
+
+    class Spy:
+        def predict(self, observation, deterministic=True):
+            seen.append(observation)
+            return predict(observation, deterministic=deterministic)
+
+    run_episodes_batched(
+        lambda: make_env("obstacles-3", n_obstacles=n_obstacles), Spy(), seed, episodes
+    )
+    batch = {k: np.concatenate([o[k] for o in seen]) for k in seen[0]}
+    prepared = preprocess_obs(
+        obs_as_tensor(batch, "cpu"), policy.observation_space, normalize_images=False
+    )
+    return batch, prepared
+
+
 def test_settings_are_validated():
     out = validate_veto_head({})
     assert out["net_arch"] == VETO_HEAD_DEFAULTS["net_arch"] and out["threshold"] == 0.5
@@ -130,18 +150,7 @@ def test_deep_removals_are_the_removals_the_one_step_rule_keeps(vetoed):
     model, _ = vetoed
     policy = model.policy
     labels = {**policy.veto_head["labels"], "teammates": "reach"}
-    rows = []
-
-    class Spy:
-        def predict(self, observation, deterministic=True):
-            rows.append(observation)
-            return model.predict(observation, deterministic=deterministic)
-
-    run_episodes_batched(lambda: make_env("obstacles-3", n_obstacles=24), Spy(), 7, 4)
-    batch = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
-    prepared = preprocess_obs(
-        obs_as_tensor(batch, "cpu"), policy.observation_space, normalize_images=False
-    )
+    _, prepared = _played(model.predict, policy, 24, 7, 4)
     deep = deep_removals(prepared, 3, labels)
     removed = ~safe_actions(prepared, 3, **{**labels, "teammates": "none"})
     one_step = ~safe_actions(prepared, 3, **{**labels, "teammates": "none", "lookahead": 1})
@@ -199,19 +208,8 @@ def test_fit_report_and_labels(vetoed):
     # the recorded labels are the hand-written obstacle part's removals on the recorded rows
     rows = VetoRows()
     policy = model.policy
-    kept_obs = []
-
-    class Spy:
-        def predict(self, observation, deterministic=True):
-            kept_obs.append(observation)
-            return recorder.predict(observation, deterministic=deterministic)
-
     recorder = _Recorder(policy, policy.veto_head["labels"], rows)
-    run_episodes_batched(lambda: make_env("obstacles-3", n_obstacles=24), Spy(), 11, 1)
-    batch = {k: np.concatenate([o[k] for o in kept_obs]) for k in kept_obs[0]}
-    prepared = preprocess_obs(
-        obs_as_tensor(batch, "cpu"), policy.observation_space, normalize_images=False
-    )
+    _, prepared = _played(recorder.predict, policy, 24, 11, 1)
     expected = ~safe_actions(prepared, 3, teammates="none").numpy()
     np.testing.assert_array_equal(np.concatenate(rows.removed), expected)
     assert expected.any()
@@ -304,18 +302,10 @@ def test_a_neighbours_head_reads_the_communicated_states_and_both_parts_of_the_m
     assert policy.veto_net.parts == 2
     report = fit_veto_head(model, "obstacles-3", log=None, **TINY)
     assert report[-1]["removed_share"] > 0
-    kept_obs, rows = [], VetoRows()
+    rows = VetoRows()
     recorder = _Recorder(policy, policy.veto_head["labels"], rows)
-
-    class Spy:
-        def predict(self, observation, deterministic=True):
-            kept_obs.append(observation)
-            return recorder.predict(observation, deterministic=deterministic)
-
-    run_episodes_batched(lambda: make_env("obstacles-3", n_obstacles=12), Spy(), 5, 1)
-    batch = {k: np.concatenate([o[k] for o in kept_obs]) for k in kept_obs[0]}
+    batch, prepared = _played(recorder.predict, policy, 12, 5, 1)
     obs = obs_as_tensor(batch, "cpu")
-    prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
     features, removed = rows.arrays()
     assert features.shape[1] == policy.veto_input_dim
     np.testing.assert_array_equal(

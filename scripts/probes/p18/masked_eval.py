@@ -16,7 +16,8 @@ import torch
 import yaml
 from stable_baselines3 import PPO
 
-from sb3_mafcoa.evaluation import evaluate
+from envs.scenarios import make_env
+from sb3_mafcoa.evaluation import evaluate, run_episodes_batched
 from sb3_mafcoa.model_io import load_shielded
 
 
@@ -30,6 +31,24 @@ def breakdown(results) -> dict[str, float]:
         )
         / n,
         "clean_not_formed": sum(r.collisions == 0 and not r.success for r in results) / n,
+    }
+
+
+def set_row(model, first: int, episodes: int, n_obstacles: int = 12, /, **fields) -> dict:
+    """Play ``episodes`` deterministic episodes of ``obstacles-N`` (``model``'s N) at
+    ``n_obstacles`` from seed ``first``; the probes' JSON row: ``fields``, the seed, the episodes,
+    :func:`breakdown` (rounded) and the wall time."""
+    n_agents = model.observation_space["team_obs"].shape[0]
+    t0 = time.perf_counter()
+    results = run_episodes_batched(
+        lambda: make_env(f"obstacles-{n_agents}", n_obstacles=n_obstacles), model, first, episodes
+    )
+    return {
+        **fields,
+        "seed": first,
+        "episodes": episodes,
+        **{k: round(v, 4) for k, v in breakdown(results).items()},
+        "wall_s": round(time.perf_counter() - t0, 1),
     }
 
 

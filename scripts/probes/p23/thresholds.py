@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import torch
@@ -19,10 +18,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.save_util import load_from_zip_file
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
-from masked_eval import breakdown  # noqa: E402
-
-from envs.scenarios import make_env  # noqa: E402
-from sb3_mafcoa.evaluation import run_episodes_batched  # noqa: E402
+from masked_eval import set_row  # noqa: E402
 
 
 def main() -> None:
@@ -35,7 +31,6 @@ def main() -> None:
     torch.set_num_threads(1)
     data, _, _ = load_from_zip_file(args.model, device="cpu")
     kwargs = data["policy_kwargs"]
-    n_agents = data["observation_space"]["team_obs"].shape[0]
     for threshold in args.thresholds:
         head = {**kwargs["veto_head"], "threshold": threshold}
         model = PPO.load(
@@ -44,21 +39,7 @@ def main() -> None:
             custom_objects={"policy_kwargs": {**kwargs, "veto_head": head}},
         )
         for first in args.seeds:
-            t0 = time.perf_counter()
-            results = run_episodes_batched(
-                lambda: make_env(f"obstacles-{n_agents}", n_obstacles=12),
-                model,
-                first,
-                args.episodes,
-            )
-            row = {
-                "model": args.model,
-                "threshold": threshold,
-                "seed": first,
-                "episodes": args.episodes,
-                **{k: round(v, 4) for k, v in breakdown(results).items()},
-                "wall_s": round(time.perf_counter() - t0, 1),
-            }
+            row = set_row(model, first, args.episodes, model=args.model, threshold=threshold)
             print(json.dumps(row), flush=True)
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from types import MethodType
 
@@ -24,11 +23,9 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.preprocessing import preprocess_obs
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
-from masked_eval import breakdown  # noqa: E402
+from masked_eval import set_row  # noqa: E402
 
 from envs.formation.formation import N_ACTIONS  # noqa: E402
-from envs.scenarios import make_env  # noqa: E402
-from sb3_mafcoa.evaluation import run_episodes_batched  # noqa: E402
 from sb3_mafcoa.safety import safe_actions  # noqa: E402
 from sb3_mafcoa.veto_net import narrow  # noqa: E402
 
@@ -71,27 +68,19 @@ def compose(
 
 def evaluate_sets(model: PPO, args: argparse.Namespace, lookahead: int | None) -> None:
     """One JSON line per set of ``args.seeds``."""
-    n_agents = model.observation_space["team_obs"].shape[0]
     hand = args.obstacle == "hand"
     for first in args.seeds:
-        t0 = time.perf_counter()
-        results = run_episodes_batched(
-            lambda: make_env(f"obstacles-{n_agents}", n_obstacles=args.obstacles),
+        row = set_row(
             model,
             first,
             args.episodes,
+            args.obstacles,
+            obstacle=args.obstacle,
+            teammate=args.teammate,
+            hand_margin=args.hand_margin if hand else None,
+            hand_lookahead=lookahead if hand else None,
+            obstacles=args.obstacles,
         )
-        row = {
-            "obstacle": args.obstacle,
-            "teammate": args.teammate,
-            "hand_margin": args.hand_margin if hand else None,
-            "hand_lookahead": lookahead if hand else None,
-            "obstacles": args.obstacles,
-            "seed": first,
-            "episodes": args.episodes,
-            **{k: round(v, 4) for k, v in breakdown(results).items()},
-            "wall_s": round(time.perf_counter() - t0, 1),
-        }
         print(json.dumps(row), flush=True)
 
 

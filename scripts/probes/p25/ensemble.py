@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from types import MethodType
 
@@ -20,11 +19,9 @@ import torch
 from stable_baselines3 import PPO
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
-from masked_eval import breakdown  # noqa: E402
+from masked_eval import set_row  # noqa: E402
 
 from envs.formation.formation import N_ACTIONS  # noqa: E402
-from envs.scenarios import make_env  # noqa: E402
-from sb3_mafcoa.evaluation import run_episodes_batched  # noqa: E402
 from sb3_mafcoa.veto_net import narrow  # noqa: E402
 
 
@@ -67,23 +64,8 @@ def main() -> None:
     torch.set_num_threads(1)
     for rule in args.rules:
         model = ensemble([PPO.load(m, device="cpu") for m in args.models], rule)
-        n_agents = model.observation_space["team_obs"].shape[0]
         for first in args.seeds:
-            t0 = time.perf_counter()
-            results = run_episodes_batched(
-                lambda n=n_agents: make_env(f"obstacles-{n}", n_obstacles=12),
-                model,
-                first,
-                args.episodes,
-            )
-            row = {
-                "models": args.models,
-                "rule": rule,
-                "seed": first,
-                "episodes": args.episodes,
-                **{k: round(v, 4) for k, v in breakdown(results).items()},
-                "wall_s": round(time.perf_counter() - t0, 1),
-            }
+            row = set_row(model, first, args.episodes, models=args.models, rule=rule)
             print(json.dumps(row), flush=True)
 
 

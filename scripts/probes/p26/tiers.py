@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from types import MethodType
 
@@ -27,11 +26,9 @@ import torch
 from stable_baselines3 import PPO
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
-from masked_eval import breakdown  # noqa: E402
+from masked_eval import set_row  # noqa: E402
 
 from envs.formation.formation import N_ACTIONS  # noqa: E402
-from envs.scenarios import make_env  # noqa: E402
-from sb3_mafcoa.evaluation import run_episodes_batched  # noqa: E402
 
 
 def tiered_keep(
@@ -83,21 +80,8 @@ def main() -> None:
         return tiered_keep(self.probabilities(features), tiers, settings["threshold"], args.order)
 
     net.keep = MethodType(keep, net)
-    n_agents = model.observation_space["team_obs"].shape[0]
     for first in args.seeds:
-        t0 = time.perf_counter()
-        results = run_episodes_batched(
-            lambda: make_env(f"obstacles-{n_agents}", n_obstacles=12), model, first, args.episodes
-        )
-        row = {
-            "model": args.model,
-            "tiers": tiers,
-            "order": args.order,
-            "seed": first,
-            "episodes": args.episodes,
-            **{k: round(v, 4) for k, v in breakdown(results).items()},
-            "wall_s": round(time.perf_counter() - t0, 1),
-        }
+        row = set_row(model, first, args.episodes, model=args.model, tiers=tiers, order=args.order)
         print(json.dumps(row), flush=True)
 
 
