@@ -58,6 +58,7 @@ from sb3_mafcoa.veto_net import (
     extra_inputs,
     narrow,
     validate_veto_head,
+    veto_depths,
     veto_parts,
 )
 
@@ -168,7 +169,7 @@ def _advance(pos: Tensor, vel: Tensor, radius: Tensor) -> tuple[Tensor, Tensor]:
     return p, torch.where(over | under, -vel, vel)
 
 
-def _safe_first_moves(
+def _safe_by_depth(
     pos: Tensor,
     o: Tensor,
     v: Tensor,
@@ -179,10 +180,11 @@ def _safe_first_moves(
     lim: float,
     lookahead: int,
 ) -> Tensor:
-    """The search behind :func:`safe_actions`, over distinct positions rather than action
-    sequences: action sequences that reach the same cell at the same step share its future (the
-    obstacles move on regardless), so depth k holds O(k^2) cells per row, not 5^k sequences.
-    Positions stay exact (wall clipping included); the rounding only names the cells."""
+    """The search behind :func:`safe_actions`, ``(B, lookahead, 5)``: whether each first move is
+    safe to depth ``k + 1``. It runs over distinct positions rather than action sequences:
+    sequences that reach the same cell at the same step share its future (the obstacles move on
+    regardless), so depth k holds O(k^2) cells per row, not 5^k sequences. Positions stay exact
+    (wall clipping included); the rounding only names the cells."""
     batch = pos.shape[0]
     rows = torch.arange(batch, device=pos.device)
     q = pos
@@ -203,12 +205,21 @@ def _safe_first_moves(
         free.append(~((gap < reach[rows]) & real[rows]).any(dim=-1))
         children.append(inverse.reshape(-1, N_ACTIONS))
 
-    keep = torch.ones(batch, N_ACTIONS, dtype=torch.bool, device=pos.device)
+    safe = []
     for depth in range(1, lookahead + 1):
         alive = free[depth - 1]
         for k in range(depth - 1, 0, -1):  # a cell is alive if it is clear and a child is alive
             alive = free[k - 1] & alive[children[k]].any(dim=-1)
-        ok = alive[children[0]]  # (B, 5)
+        safe.append(alive[children[0]])  # (B, 5)
+    return torch.stack(safe, dim=1)
+
+
+def deepest_safe(safe: Tensor) -> Tensor:
+    """The mask's choice from per-depth safety ``(B, L, 5)``: the actions safe to the largest
+    depth that leaves one, all five where none is safe even to depth 1, ``(B, 5)``."""
+    keep = torch.ones_like(safe[:, 0])
+    for depth in range(safe.shape[1]):
+        ok = safe[:, depth]
         keep = torch.where(ok.any(dim=-1, keepdim=True), ok, keep)
     return keep
 
@@ -234,6 +245,25 @@ def safe_actions(
     :param teammates: ``none``, ``velocity`` or ``reach`` (module docstring).
     :param teammate_margin: extra clearance from teammates counted as a collision.
     """
+    keep = deepest_safe(safe_depths(obs, n_agents, agent_radius, step_size, lookahead, margin))
+    if teammates == "none":
+        return keep
+    clear = teammate_clear(obs, n_agents, teammates, agent_radius, step_size, teammate_margin)
+    return narrow(keep, clear)
+
+
+def safe_depths(
+    obs: dict[str, Tensor],
+    n_agents: int,
+    agent_radius: float = 0.05,
+    step_size: float = 0.1,
+    lookahead: int = 6,
+    margin: float = 0.0,
+) -> Tensor:
+    """Whether each action is safe to each depth, ``(B, lookahead, 5)`` bool (entry ``[:, k]``
+    for depth ``k + 1``; module docstring): the obstacle part of :func:`safe_actions` before it
+    picks the deepest depth that leaves an action (:func:`deepest_safe`). Safe to depth k
+    implies safe to every smaller depth. The arguments are :func:`safe_actions`' own."""
     index = agent_index(obs["agent_index"], n_agents)
     own = own_rows(obs["team_obs"], index)
     pos, vel = own[:, 0:2], own[:, 2:4]
@@ -245,12 +275,7 @@ def safe_actions(
     reach = agent_radius + radius + margin  # (B, M)
     moves = torch.as_tensor(ACTION_DIRECTIONS, dtype=pos.dtype, device=pos.device) * step_size
     lim = 1.0 - agent_radius
-
-    keep = _safe_first_moves(pos, o, v, radius, reach, real, moves, lim, lookahead)
-    if teammates == "none":
-        return keep
-    clear = teammate_clear(obs, n_agents, teammates, agent_radius, step_size, teammate_margin)
-    return narrow(keep, clear)
+    return _safe_by_depth(pos, o, v, radius, reach, real, moves, lim, lookahead)
 
 
 def teammate_clear(
@@ -420,6 +445,7 @@ class SafetyMaskMixin(ActorCriticPolicy):
             self.veto_head["net_arch"],
             veto_parts(self.veto_head),
             self.veto_head["members"],
+            veto_depths(self.veto_head),
         ).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:

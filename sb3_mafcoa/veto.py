@@ -37,10 +37,16 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.preprocessing import preprocess_obs
 from torch import nn
 
-from envs.formation.formation import N_ACTIONS
 from envs.scenarios import make_env, scenario_config
 from sb3_mafcoa.evaluation import run_episodes_batched
-from sb3_mafcoa.safety import SafetyMaskMixin, safe_actions, safety_mask_for_env, teammate_clear
+from sb3_mafcoa.safety import (
+    SafetyMaskMixin,
+    deepest_safe,
+    safe_actions,
+    safe_depths,
+    safety_mask_for_env,
+    teammate_clear,
+)
 from sb3_mafcoa.veto_net import VetoNet
 
 FIRST_SEED = 50000
@@ -71,18 +77,30 @@ class VetoRows:
 
 
 def veto_labels(
-    obs: dict[str, torch.Tensor], n_agents: int, labels: dict[str, Any]
+    obs: dict[str, torch.Tensor], n_agents: int, labels: dict[str, Any], depths: bool = False
 ) -> torch.Tensor:
-    """A head's targets ``(B, parts * 5)`` for preprocessed ``obs``: the obstacle part's removals
-    (:func:`safe_actions` of ``labels`` with ``teammates: none``), then, where ``labels`` names
+    """A head's targets ``(B, (L + parts - 1) * 5)`` for preprocessed ``obs``: the obstacle
+    part's removals (:func:`safe_actions` of ``labels`` with ``teammates: none``; ``L`` = 1),
+    or with ``depths`` the actions unsafe to each depth up to ``labels.lookahead``
+    (:func:`safe_depths`, depth by depth; ``L`` = the lookahead), then, where ``labels`` names
     a teammate part, the actions that come near a linked teammate (where
     :func:`teammate_clear` is false)."""
-    removed = ~safe_actions(obs, n_agents, **{**labels, "teammates": "none"})
+    return _targets(obs, n_agents, labels, depths)[0]
+
+
+def _targets(
+    obs: dict[str, torch.Tensor], n_agents: int, labels: dict[str, Any], depths: bool
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`veto_labels` and the obstacle part's removals ``(B, 5)`` (one search for both)."""
+    search = {k: labels[k] for k in ("agent_radius", "step_size", "lookahead", "margin")}
+    safe = safe_depths(obs, n_agents, **search)
+    removed = ~deepest_safe(safe)
+    target = ~safe.flatten(1) if depths else removed
     if labels["teammates"] == "none":
-        return removed
+        return target, removed
     teammate = {k: labels[k] for k in ("agent_radius", "step_size", "teammate_margin")}
     near = ~teammate_clear(obs, n_agents, labels["teammates"], **teammate)
-    return torch.cat([removed, near], dim=-1)
+    return torch.cat([target, near], dim=-1), removed
 
 
 def deep_removals(
@@ -91,12 +109,12 @@ def deep_removals(
     labels: dict[str, Any],
     removed: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Which of :func:`veto_labels`' bits ``(B, parts * 5)`` are deep removals: obstacle-part
-    removals that the 1-step rule (the same ``labels`` at ``lookahead: 1``) keeps; the teammate
-    part's bits never are.
+    """Which of the removal head's :func:`veto_labels` bits ``(B, parts * 5)`` are deep
+    removals: obstacle-part removals that the 1-step rule (the same ``labels`` at
+    ``lookahead: 1``) keeps; the teammate part's bits never are.
 
     :param removed: the obstacle part's removals ``(B, 5)`` where already known (the first five
-        of :func:`veto_labels`), so the full search is not run twice.
+        of :func:`veto_labels` without ``depths``), so the full search is not run twice.
     """
     obstacle = {**labels, "teammates": "none"}
     if removed is None:
@@ -122,6 +140,7 @@ class _Recorder:
     def __init__(self, policy: SafetyMaskMixin, labels: dict[str, Any], rows: VetoRows) -> None:
         self.policy, self.labels, self.rows = policy, labels, rows
         self.n_agents = policy.observation_space["team_obs"].shape[0]
+        self.depths = bool(policy.veto_head["depths"])
 
     @torch.no_grad()
     def predict(
@@ -140,8 +159,8 @@ class _Recorder:
         keep = policy.acting_keep(obs, features, use_head=bool(policy.veto_net.fitted))
         actions = policy._distribution(logits, keep).get_actions(deterministic=deterministic)
         self.rows.features.append(policy.veto_inputs(obs, features).cpu().numpy())
-        target = veto_labels(prepared, self.n_agents, self.labels)
-        deep = deep_removals(prepared, self.n_agents, self.labels, removed=target[:, :N_ACTIONS])
+        target, removed = _targets(prepared, self.n_agents, self.labels, self.depths)
+        deep = deep_removals(prepared, self.n_agents, self.labels, removed=removed)
         self.rows.removed.append(target.cpu().numpy())
         self.rows.deep.append(deep.cpu().numpy())
         self.rows.chosen.append(actions.cpu().numpy())
@@ -278,6 +297,11 @@ def fit_veto_head(
             raise ValueError(f"fit_veto_head: {name}={value}: must be >= 1")
     if not deep_weight > 0:
         raise ValueError(f"fit_veto_head: deep_weight={deep_weight}: must be > 0")
+    if deep_weight != 1.0 and policy.veto_head["depths"]:
+        raise ValueError(
+            f"fit_veto_head: deep_weight={deep_weight} weighs removal bits, and a head with "
+            "depths: true predicts safety at each depth instead; leave deep_weight at 1"
+        )
     if rounds < 0 or not gather_obstacles or any(k < 1 for k in gather_obstacles):
         raise ValueError(
             f"fit_veto_head: rounds={rounds}, gather_obstacles={list(gather_obstacles)}: "
@@ -320,7 +344,7 @@ def fit_veto_head(
         report.append(entry)
         say(
             f"veto round {k}: fitted on {entry['rows']:,} rows ({entry['removed_share']:.2%} of "
-            f"the actions removed), loss {loss:.4f}, {entry['gather_s']} s rollouts, "
+            f"the label bits set), loss {loss:.4f}, {entry['gather_s']} s rollouts, "
             f"{entry['fit_s']} s fit"
         )
     return report

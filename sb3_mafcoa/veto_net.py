@@ -14,6 +14,13 @@ teammate flags narrow the obstacle part's choice where they leave an action (:fu
 One set of five bits for the whole mask would lose that order: where those bits flag every
 action, all five are kept, the obstacle part's removals with them (P24).
 
+With ``depths: true`` the obstacle part predicts, for each depth k up to ``labels.lookahead``,
+whether each action is unsafe to depth k (:func:`sb3_mafcoa.safety.safe_depths`; five logits per
+depth) instead of the rule's removals, and keeps the actions it finds safe to the largest depth
+that leaves one, as the mask does (:func:`sb3_mafcoa.safety.deepest_safe`). Where a head of five
+removal bits flags every action it has to keep all five; a depth head falls back to the actions
+that survive longest (P27).
+
 ``inputs`` says what it reads: ``features``, the agent's own actor features, and optionally
 (joined with ``+``, in this order) ``neighbours``, the states of the teammates it is linked to in
 the communication graph (:func:`neighbour_rows`: the rows the attention layers read over the same
@@ -56,6 +63,8 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     "inputs": "features",
     # MLPs fitted on the same rows from different seeds, their flag probabilities averaged (P25)
     "members": 1,
+    # the obstacle part predicts safety at each depth up to labels.lookahead, not removals (P27)
+    "depths": False,
 }
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
 
@@ -92,6 +101,8 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
     members = out["members"]
     if isinstance(members, bool) or not isinstance(members, int) or members < 1:
         raise ValueError(f"veto_head.members={members!r}: need an integer >= 1")
+    if not isinstance(out["depths"], bool):
+        raise ValueError(f"veto_head.depths={out['depths']!r}: must be true or false")
     if out["inputs"] not in VETO_INPUTS:
         raise ValueError(f"veto_head.inputs={out['inputs']!r}: choose one of {list(VETO_INPUTS)}")
     from sb3_mafcoa.safety import validate_safety_mask  # safety imports this module
@@ -183,6 +194,12 @@ def veto_parts(settings: dict[str, Any]) -> int:
     return 1 if settings["labels"]["teammates"] == "none" else 2
 
 
+def veto_depths(settings: dict[str, Any]) -> int:
+    """Sets of five obstacle-part logits for validated ``settings``: ``labels.lookahead`` with
+    ``depths: true`` (one per depth), else 1 (the removals)."""
+    return int(settings["labels"]["lookahead"]) if settings["depths"] else 1
+
+
 def narrow(keep: Tensor, clear: Tensor) -> Tensor:
     """``keep & clear`` where that leaves an action in a row, else ``keep``: how the mask's
     teammate part (or a veto head's teammate part, or the head itself inside the mask)
@@ -200,10 +217,10 @@ def _mlp(in_dim: int, net_arch: list[int], out_dim: int) -> nn.Sequential:
 
 
 class VetoNet(nn.Module):
-    """Standardised features -> MLP (ReLU) -> ``parts * N_ACTIONS`` veto logits (the obstacle
-    part's five, then the teammate part's, if any); with ``members`` > 1, that many MLPs whose
-    flag probabilities are averaged (an ensemble: each is fitted on the same rows from its own
-    seed, P25).
+    """Standardised features -> MLP (ReLU) -> veto logits: the obstacle part's ``depths * 5``
+    (with ``depths`` > 1, depth by depth: "unsafe to depth k + 1" for each action), then the
+    teammate part's five, if any; with ``members`` > 1, that many MLPs whose flag probabilities
+    are averaged (an ensemble: each is fitted on the same rows from its own seed, P25).
 
     The standardisation (``mean``, ``std``) and ``fitted`` are buffers, saved with the weights;
     :meth:`keep` refuses to act before a fit has set ``fitted``.
@@ -212,22 +229,28 @@ class VetoNet(nn.Module):
     :param net_arch: hidden layer sizes.
     :param parts: 1, or 2 with a teammate part (:func:`veto_parts`).
     :param members: MLPs in the ensemble.
+    :param depths: sets of five obstacle-part logits (:func:`veto_depths`): 1 for the removals.
     """
 
-    def __init__(self, in_dim: int, net_arch: list[int], parts: int = 1, members: int = 1) -> None:
+    def __init__(
+        self, in_dim: int, net_arch: list[int], parts: int = 1, members: int = 1, depths: int = 1
+    ) -> None:
         super().__init__()
         if parts not in (1, 2):
             raise ValueError(f"VetoNet: parts={parts!r}: need 1 or 2")
         if members < 1:
             raise ValueError(f"VetoNet: members={members!r}: need at least 1")
-        self.parts = parts
+        if depths < 1:
+            raise ValueError(f"VetoNet: depths={depths!r}: need at least 1")
+        self.parts, self.depths = parts, depths
+        out_dim = (depths + parts - 1) * N_ACTIONS
         self.register_buffer("mean", torch.zeros(in_dim))
         self.register_buffer("std", torch.ones(in_dim))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
         # the first member keeps the name ``mlp``, so one-member zips load as they always did
-        self.mlp = _mlp(in_dim, net_arch, parts * N_ACTIONS)
+        self.mlp = _mlp(in_dim, net_arch, out_dim)
         self.more_members = nn.ModuleList(
-            _mlp(in_dim, net_arch, parts * N_ACTIONS) for _ in range(members - 1)
+            _mlp(in_dim, net_arch, out_dim) for _ in range(members - 1)
         )
 
     @property
@@ -239,7 +262,8 @@ class VetoNet(nn.Module):
         return (features - self.mean) / self.std
 
     def probabilities(self, features: Tensor) -> Tensor:
-        """The flag probabilities ``(B, parts * N_ACTIONS)``, averaged over the members."""
+        """The flag probabilities ``(B, (depths + parts - 1) * N_ACTIONS)``, averaged over the
+        members."""
         z = self.standardise(features)
         return torch.stack([torch.sigmoid(mlp(z)) for mlp in self.members]).mean(0)
 
@@ -262,7 +286,8 @@ class VetoNet(nn.Module):
         self.fitted.fill_(False)
 
     def keep(self, features: Tensor, settings: dict[str, Any]) -> Tensor:
-        """The actions not flagged ``(B, N_ACTIONS)`` (all where every one is flagged).
+        """The actions not flagged ``(B, N_ACTIONS)`` (all where every one is flagged); for a
+        depth head, those not flagged at the largest depth that leaves one.
 
         :raises RuntimeError: the head has not been fitted.
         """
@@ -271,7 +296,10 @@ class VetoNet(nn.Module):
                 "the policy's veto_head is not fitted: fit it with sb3_mafcoa.veto.fit_veto_head "
                 "(python -m sb3_mafcoa veto) before acting, or load the policy without it"
             )
+        from sb3_mafcoa.safety import deepest_safe  # safety imports this module
+
         flagged = self.probabilities(features) > settings["threshold"]
-        obstacle = flagged[..., :N_ACTIONS]
-        keep = ~obstacle | obstacle.all(dim=-1, keepdim=True)
-        return keep if self.parts == 1 else narrow(keep, ~flagged[..., N_ACTIONS:])
+        width = self.depths * N_ACTIONS
+        safe = ~flagged[..., :width].reshape(-1, self.depths, N_ACTIONS)
+        keep = deepest_safe(safe)
+        return keep if self.parts == 1 else narrow(keep, ~flagged[..., width:])

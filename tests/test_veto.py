@@ -15,7 +15,7 @@ from sb3_mafcoa.cli import main as cli_main
 from sb3_mafcoa.evaluation import run_episodes_batched, stack_observations
 from sb3_mafcoa.model_io import load_with_veto_head
 from sb3_mafcoa.pretrained import pretrained_path
-from sb3_mafcoa.safety import safe_actions, teammate_clear
+from sb3_mafcoa.safety import deepest_safe, safe_actions, safe_depths, teammate_clear
 from sb3_mafcoa.veto import (
     VetoRows,
     _Recorder,
@@ -24,6 +24,7 @@ from sb3_mafcoa.veto import (
     fit_veto_head,
     gather,
     loss_weights,
+    veto_labels,
 )
 from sb3_mafcoa.veto_net import (
     NEIGHBOUR_COLUMNS,
@@ -80,7 +81,7 @@ def test_settings_are_validated():
     out = validate_veto_head({})
     assert out["net_arch"] == VETO_HEAD_DEFAULTS["net_arch"] and out["threshold"] == 0.5
     assert out["labels"]["teammates"] == "none" and out["labels"]["lookahead"] == 6
-    assert out["inputs"] == "features"
+    assert out["inputs"] == "features" and out["depths"] is False
     assert validate_veto_head(None) is None
     for bad, match in [
         ({"treshold": 0.5}, "unknown key"),
@@ -92,6 +93,7 @@ def test_settings_are_validated():
         ({"labels": {"lookahed": 6}}, "veto_head.labels"),
         ({"labels": {"acts": False}}, "veto_head.labels"),
         ({"inputs": "raw"}, "veto_head.inputs"),
+        ({"depths": "yes"}, "veto_head.depths"),
         ("on", "need a dict"),
     ]:
         with pytest.raises(ValueError, match=match):
@@ -292,6 +294,77 @@ def test_a_two_part_head_narrows_its_obstacle_choice_as_the_mask_does():
     assert torch.equal(keep, expected)
     with pytest.raises(ValueError, match="parts=3"):
         VetoNet(4, [], parts=3)
+
+
+def test_a_depth_head_keeps_the_actions_it_finds_safe_to_the_largest_depth():
+    # three depths of five bits, then the teammate part's five; flagged where the input is > 0
+    net = VetoNet(20, [], parts=2, depths=3)
+    assert net.mlp[0].out_features == 20
+    with torch.no_grad():
+        net.mlp[0].weight.copy_(10 * torch.eye(20))
+        net.mlp[0].bias.zero_()
+    net.fitted.fill_(True)
+    rows = [
+        # depth 1 / depth 2 / depth 3 flags, teammate flags
+        ([0, 0, 0, 1, 1], [0, 0, 1, 1, 1], [1, 0, 1, 1, 1], [0] * 5),  # depth 3 leaves action 1
+        ([0, 0, 0, 1, 1], [0, 0, 1, 1, 1], [1] * 5, [0] * 5),  # none at depth 3: depth 2's
+        ([1] * 5, [1] * 5, [1] * 5, [0] * 5),  # none even at depth 1: all five
+        ([0, 0, 0, 1, 1], [0, 0, 1, 1, 1], [1] * 5, [1, 0, 0, 0, 0]),  # then narrowed
+        ([0, 0, 0, 1, 1], [0, 0, 1, 1, 1], [1] * 5, [1, 1, 0, 0, 0]),  # narrowing leaves none
+    ]
+    flags = torch.tensor([sum(r, []) for r in rows], dtype=torch.float32)
+    expected = torch.tensor(
+        [[0, 1, 0, 0, 0], [1, 1, 0, 0, 0], [1] * 5, [0, 1, 0, 0, 0], [1, 1, 0, 0, 0]],
+        dtype=torch.bool,
+    )
+    assert torch.equal(net.keep(flags, {"threshold": 0.5}), expected)
+    with pytest.raises(ValueError, match="depths=0"):
+        VetoNet(4, [], depths=0)
+
+
+def test_safety_by_depth_is_the_mask_before_its_choice(vetoed):
+    model, _ = vetoed
+    _, prepared = _played(model.predict, model.policy, 24, 7, 2)
+    safe = safe_depths(prepared, 3, lookahead=6)
+    assert safe.shape == (len(safe), 6, 5)
+    assert not (safe[:, 1:] & ~safe[:, :-1]).any(), "safe to depth k but not to k - 1"
+    assert torch.equal(deepest_safe(safe), safe_actions(prepared, 3, teammates="none"))
+    assert torch.equal(safe[:, :3], safe_depths(prepared, 3, lookahead=3))
+    assert (safe[:, 0] & ~safe[:, 5]).any() and not safe[:, 0].all()
+    labels = validate_veto_head({"labels": {"teammates": "reach"}})["labels"]
+    target = veto_labels(prepared, 3, labels, depths=True)
+    assert target.shape == (len(safe), 35)
+    assert torch.equal(target[:, :30], ~safe.flatten(1))
+    assert torch.equal(target[:, 30:], veto_labels(prepared, 3, labels)[:, 5:])
+
+
+def test_a_depth_head_is_fitted_to_the_safety_at_each_depth(tmp_path):
+    settings = {"depths": True, "labels": {"lookahead": 3, "teammates": "none"}, "net_arch": [32]}
+    model = load_with_veto_head(SOURCE, settings)
+    policy = model.policy
+    assert policy.veto_net.mlp[-1].out_features == 15
+    with pytest.raises(ValueError, match="deep_weight=3.0 weighs removal bits"):
+        fit_veto_head(model, "obstacles-3", log=None, deep_weight=3.0, **TINY)
+    report = fit_veto_head(model, "obstacles-3", log=None, **TINY)
+    assert 0 < report[-1]["deep_share"] < report[-1]["removed_share"]
+    rows = VetoRows()
+    recorder = _Recorder(policy, policy.veto_head["labels"], rows)
+    _, prepared = _played(recorder.predict, policy, 24, 11, 1)
+    expected = ~safe_depths(prepared, 3, lookahead=3).flatten(1)
+    np.testing.assert_array_equal(np.concatenate(rows.removed), expected.numpy())
+    np.testing.assert_array_equal(
+        rows.deep_bits(), deep_removals(prepared, 3, policy.veto_head["labels"]).numpy()
+    )
+    # it acts as its own flags say, depth by depth, and comes back from its zip the same
+    features = torch.as_tensor(np.concatenate(rows.features))
+    probs = policy.veto_net.probabilities(features)
+    keep = deepest_safe((probs <= 0.5).reshape(-1, 3, 5))
+    assert torch.equal(policy.veto_net.keep(features, policy.veto_head), keep)
+    path = tmp_path / "depths.zip"
+    model.save(path)
+    loaded = PPO.load(path, device="cpu")
+    assert loaded.policy.veto_head["depths"] is True
+    assert torch.equal(loaded.policy.veto_net.keep(features, loaded.policy.veto_head), keep)
 
 
 def test_a_neighbours_head_reads_the_communicated_states_and_both_parts_of_the_mask():

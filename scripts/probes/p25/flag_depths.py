@@ -11,7 +11,11 @@ at depth 1 (thirty-fifth session, P26), how many the head flagged (taken anyway:
 quartiles of the head's flag probability for them (confident misses, or misses at the threshold?). The 1-step rule
 never removes all five (where every action collides it keeps them all), so each of those had a clear alternative.
 On the agent-steps where the head flags all five: how many, in how many the 1-step rule removes some action, and in
-how many of those the least-flagged action is one the 1-step rule keeps. One JSON line.
+how many of those the least-flagged action is one the 1-step rule keeps. For a head with ``depths: true``
+(thirty-sixth session, P27) its flags are the actions its obstacle part takes out (those not found safe at the
+largest depth that leaves one, so never all five), its probabilities those of its deepest depth, and
+``deepest_all_flagged_steps`` counts the agent-steps where that depth flags all five (where it falls back to a
+shallower depth). One JSON line.
 
     python scripts/probes/p25/flag_depths.py --model sb3_mafcoa/checkpoints/mafcoa-veto2_obstacles-6.zip
 """
@@ -35,7 +39,7 @@ from masked_eval import breakdown  # noqa: E402
 from envs.formation.formation import N_ACTIONS  # noqa: E402
 from envs.scenarios import make_env  # noqa: E402
 from sb3_mafcoa.evaluation import run_episodes_batched  # noqa: E402
-from sb3_mafcoa.safety import safe_actions  # noqa: E402
+from sb3_mafcoa.safety import deepest_safe, safe_actions  # noqa: E402
 
 
 def main() -> None:
@@ -49,8 +53,10 @@ def main() -> None:
     policy = model.policy
     n_agents = policy.observation_space["team_obs"].shape[0]
     labels = {**policy.veto_head["labels"], "teammates": "none"}
+    depths = policy.veto_net.depths
+    threshold = policy.veto_head["threshold"]
     records: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("flag", "prob", "d1", "d2", "d6", "own", "taken")
+        k: [] for k in ("flag", "prob", "deepest_all", "d1", "d2", "d6", "own", "taken")
     }
 
     class Spy:
@@ -61,8 +67,15 @@ def main() -> None:
                 prob = policy.veto_net.probabilities(policy.veto_inputs(obs, features))
                 logits = policy.action_net(policy.mlp_extractor.forward_actor(features))
             prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
-            records["flag"].append((prob[:, :N_ACTIONS] > policy.veto_head["threshold"]).numpy())
-            records["prob"].append(prob[:, :N_ACTIONS].numpy())
+            obstacle = prob[:, : depths * N_ACTIONS]
+            deepest = obstacle[:, -N_ACTIONS:]
+            if depths == 1:
+                flagged = deepest > threshold
+            else:
+                flagged = ~deepest_safe((obstacle <= threshold).reshape(-1, depths, N_ACTIONS))
+            records["flag"].append(flagged.numpy())
+            records["prob"].append(deepest.numpy())
+            records["deepest_all"].append((deepest > threshold).all(-1).numpy())
             for name, depth in (("d1", 1), ("d2", 2), ("d6", 6)):
                 keep = safe_actions(prepared, n_agents, **{**labels, "lookahead": depth})
                 records[name].append(~keep.numpy())
@@ -118,6 +131,7 @@ def main() -> None:
                 "all_flagged_steps": int(every.sum()),
                 "all_flagged_d1_removes": int((every & d1.any(-1)).sum()),
                 "all_flagged_least_kept_d1": int((every & d1.any(-1) & ~d1[rows, least]).sum()),
+                "deepest_all_flagged_steps": int(np.concatenate(records["deepest_all"]).sum()),
             }
         ),
         flush=True,
