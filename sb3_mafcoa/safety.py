@@ -446,6 +446,9 @@ class SafetyMaskMixin(ActorCriticPolicy):
             veto_parts(self.veto_head),
             self.veto_head["members"],
             veto_depths(self.veto_head),
+            self.observation_space["obstacles"].shape[0]
+            if self.veto_head["encoder"] == "sets"
+            else None,
         ).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:

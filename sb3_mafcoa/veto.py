@@ -197,8 +197,7 @@ def fit_net(
     net.reset(seed)
     x = torch.as_tensor(features, dtype=torch.float32, device=device)
     y = torch.as_tensor(removed, dtype=torch.float32, device=device)
-    net.mean.copy_(x.mean(0))
-    net.std.copy_(x.std(0) + 1e-6)
+    net.set_standardisation(x)
     positive = y.mean(0).clamp(min=1e-6)
     loss_fn = nn.BCEWithLogitsLoss(pos_weight=(1 - positive) / positive)
     # the unweighted fit keeps the mean-reduced loss: its gradients differ in the last bits from
@@ -217,7 +216,7 @@ def fit_net(
             for idx in batches:
                 index = torch.as_tensor(idx, device=device)
                 optimizer.zero_grad()
-                logits = mlp(net.standardise(x[index]))
+                logits = net.member_logits(mlp, x[index])
                 if w is None:
                     loss = loss_fn(logits, y[index])
                 else:

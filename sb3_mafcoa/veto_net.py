@@ -21,6 +21,12 @@ that leaves one, as the mask does (:func:`sb3_mafcoa.safety.deepest_safe`). Wher
 removal bits flags every action it has to keep all five; a depth head falls back to the actions
 that survive longest (P27).
 
+``encoder`` says how the head reads its inputs: ``mlp`` (the default), one MLP over all of them, or
+``sets`` (needs ``obstacles`` in ``inputs``), an obstacle encoder of its own (:class:`SetHead`):
+one shared MLP per sensed obstacle, reading it with the agent's own state, max-pooled over the
+sensed obstacles (so their number and order do not matter), then an MLP over the pooled code and
+the other inputs (P27).
+
 ``inputs`` says what it reads: ``features``, the agent's own actor features, and optionally
 (joined with ``+``, in this order) ``neighbours``, the states of the teammates it is linked to in
 the communication graph (:func:`neighbour_rows`: the rows the attention layers read over the same
@@ -65,8 +71,13 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     "members": 1,
     # the obstacle part predicts safety at each depth up to labels.lookahead, not removals (P27)
     "depths": False,
+    # how the inputs are read: one MLP (mlp), or an encoder over the sensed obstacles (sets, P27)
+    "encoder": "mlp",
 }
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
+VETO_ENCODERS = ("mlp", "sets")
+#: width of :class:`SetHead`'s per-obstacle code
+SET_WIDTH = 64
 
 
 def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -105,6 +116,15 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
         raise ValueError(f"veto_head.depths={out['depths']!r}: must be true or false")
     if out["inputs"] not in VETO_INPUTS:
         raise ValueError(f"veto_head.inputs={out['inputs']!r}: choose one of {list(VETO_INPUTS)}")
+    if out["encoder"] not in VETO_ENCODERS:
+        raise ValueError(
+            f"veto_head.encoder={out['encoder']!r}: choose one of {list(VETO_ENCODERS)}"
+        )
+    if out["encoder"] == "sets" and "obstacles" not in out["inputs"].split("+"):
+        raise ValueError(
+            f"veto_head.encoder=sets reads the sensed obstacles, and inputs={out['inputs']!r} "
+            "has none; use inputs=features+obstacles or features+neighbours+obstacles"
+        )
     from sb3_mafcoa.safety import validate_safety_mask  # safety imports this module
 
     labels = out["labels"]
@@ -216,6 +236,61 @@ def _mlp(in_dim: int, net_arch: list[int], out_dim: int) -> nn.Sequential:
     return nn.Sequential(*layers, nn.Linear(in_dim, out_dim))
 
 
+class SetHead(nn.Module):
+    """A veto head with its own obstacle encoder, for inputs that end with
+    :func:`obstacle_rows`' columns (own state, then ``n_obstacles`` slots of seven): each sensed
+    obstacle's six columns (standardised over all sensed obstacles, :meth:`set_token_stats`) and
+    the agent's standardised own state go through one shared MLP (two ReLU layers of
+    :data:`SET_WIDTH`); the codes are max-pooled over the sensed obstacles (all zeros where none
+    is sensed: the codes are >= 0) and an MLP of ``net_arch`` reads the pooled code beside the
+    other standardised inputs. Per-column standardisation would scale each sorted slot on its own,
+    so the tokens share one.
+
+    :param context_dim: columns before the obstacle rows (the actor features, the neighbours).
+    :param n_obstacles: obstacle slots.
+    :param net_arch: hidden sizes of the MLP after the pooling.
+    :param out_dim: logits.
+    """
+
+    def __init__(self, context_dim: int, n_obstacles: int, net_arch: list[int], out_dim: int):
+        super().__init__()
+        self.context_dim, self.n_obstacles = context_dim, n_obstacles
+        columns = OBSTACLE_COLUMNS - 1
+        self.register_buffer("token_mean", torch.zeros(columns))
+        self.register_buffer("token_std", torch.ones(columns))
+        self.encoder = nn.Sequential(
+            nn.Linear(OWN_COLUMNS + columns, SET_WIDTH),
+            nn.ReLU(),
+            nn.Linear(SET_WIDTH, SET_WIDTH),
+            nn.ReLU(),
+        )
+        self.head = _mlp(context_dim + OWN_COLUMNS + SET_WIDTH, net_arch, out_dim)
+
+    def _tokens(self, raw: Tensor) -> tuple[Tensor, Tensor]:
+        slots = raw[:, self.context_dim + OWN_COLUMNS :].reshape(
+            raw.shape[0], self.n_obstacles, OBSTACLE_COLUMNS
+        )
+        return slots[..., :-1], slots[..., -1] > 0.5
+
+    def set_token_stats(self, raw: Tensor) -> None:
+        """Set the tokens' standardisation from the sensed obstacles of the raw inputs."""
+        tokens, real = self._tokens(raw)
+        sensed = tokens[real]
+        if len(sensed) > 1:
+            self.token_mean.copy_(sensed.mean(0))
+            self.token_std.copy_(sensed.std(0) + 1e-6)
+
+    def forward(self, z: Tensor, raw: Tensor) -> Tensor:
+        """The logits for standardised inputs ``z`` and the same raw inputs ``raw``."""
+        tokens, real = self._tokens(raw)
+        own = z[:, self.context_dim : self.context_dim + OWN_COLUMNS]
+        tokens = (tokens - self.token_mean) / self.token_std
+        own_tokens = own[:, None].expand(-1, self.n_obstacles, -1)
+        codes = self.encoder(torch.cat([own_tokens, tokens], dim=-1)) * real[..., None]
+        pooled = codes.amax(dim=1)
+        return self.head(torch.cat([z[:, : self.context_dim + OWN_COLUMNS], pooled], dim=-1))
+
+
 class VetoNet(nn.Module):
     """Standardised features -> MLP (ReLU) -> veto logits: the obstacle part's ``depths * 5``
     (with ``depths`` > 1, depth by depth: "unsafe to depth k + 1" for each action), then the
@@ -230,10 +305,18 @@ class VetoNet(nn.Module):
     :param parts: 1, or 2 with a teammate part (:func:`veto_parts`).
     :param members: MLPs in the ensemble.
     :param depths: sets of five obstacle-part logits (:func:`veto_depths`): 1 for the removals.
+    :param n_obstacles: with it, each member is a :class:`SetHead` over that many obstacle slots
+        at the end of the inputs (``encoder: sets``); ``None``: an MLP.
     """
 
     def __init__(
-        self, in_dim: int, net_arch: list[int], parts: int = 1, members: int = 1, depths: int = 1
+        self,
+        in_dim: int,
+        net_arch: list[int],
+        parts: int = 1,
+        members: int = 1,
+        depths: int = 1,
+        n_obstacles: int | None = None,
     ) -> None:
         super().__init__()
         if parts not in (1, 2):
@@ -248,38 +331,60 @@ class VetoNet(nn.Module):
         self.register_buffer("std", torch.ones(in_dim))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
         # the first member keeps the name ``mlp``, so one-member zips load as they always did
-        self.mlp = _mlp(in_dim, net_arch, out_dim)
-        self.more_members = nn.ModuleList(
-            _mlp(in_dim, net_arch, out_dim) for _ in range(members - 1)
-        )
+        if n_obstacles is None:
+            build = lambda: _mlp(in_dim, net_arch, out_dim)  # noqa: E731
+        else:
+            context = in_dim - OWN_COLUMNS - n_obstacles * OBSTACLE_COLUMNS
+            if context < 0:
+                raise ValueError(
+                    f"VetoNet: {in_dim} inputs cannot end with {n_obstacles} obstacle slots"
+                )
+            build = lambda: SetHead(context, n_obstacles, net_arch, out_dim)  # noqa: E731
+        self.mlp = build()
+        self.more_members = nn.ModuleList(build() for _ in range(members - 1))
 
     @property
-    def members(self) -> list[nn.Sequential]:
-        """The ensemble's MLPs, the first one ``mlp``."""
+    def members(self) -> list[nn.Module]:
+        """The ensemble's networks, the first one ``mlp``."""
         return [self.mlp, *self.more_members]
 
     def standardise(self, features: Tensor) -> Tensor:
         return (features - self.mean) / self.std
 
+    def set_standardisation(self, features: Tensor) -> None:
+        """Set the inputs' standardisation (and a :class:`SetHead`'s tokens') from ``features``."""
+        self.mean.copy_(features.mean(0))
+        self.std.copy_(features.std(0) + 1e-6)
+        for member in self.members:
+            if isinstance(member, SetHead):
+                member.set_token_stats(features)
+
+    def member_logits(self, member: nn.Module, features: Tensor) -> Tensor:
+        """One member's logits for raw ``features``."""
+        if isinstance(member, SetHead):
+            return member(self.standardise(features), features)
+        return member(self.standardise(features))
+
     def probabilities(self, features: Tensor) -> Tensor:
         """The flag probabilities ``(B, (depths + parts - 1) * N_ACTIONS)``, averaged over the
         members."""
-        z = self.standardise(features)
-        return torch.stack([torch.sigmoid(mlp(z)) for mlp in self.members]).mean(0)
+        return torch.stack(
+            [torch.sigmoid(self.member_logits(m, features)) for m in self.members]
+        ).mean(0)
 
     def forward(self, features: Tensor) -> Tensor:
-        """The veto logits: the MLP's, or with several members the logits of their mean
+        """The veto logits: the member's, or with several members the logits of their mean
         probabilities."""
         if not self.more_members:
-            return self.mlp(self.standardise(features))
+            return self.member_logits(self.mlp, features)
         return torch.logit(self.probabilities(features), eps=1e-7)
 
     def reset(self, seed: int) -> None:
         """Fresh weights drawn from ``seed`` (PyTorch's default initialisation), unfitted."""
         generator_state = torch.random.get_rng_state()
         torch.manual_seed(seed)
-        for mlp in self.members:
-            for module in mlp:
+        for member in self.members:
+            for module in member.modules():  # an MLP's layers in the order they always were
                 if isinstance(module, nn.Linear):
                     module.reset_parameters()
         torch.random.set_rng_state(generator_state)

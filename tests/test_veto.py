@@ -94,6 +94,8 @@ def test_settings_are_validated():
         ({"labels": {"acts": False}}, "veto_head.labels"),
         ({"inputs": "raw"}, "veto_head.inputs"),
         ({"depths": "yes"}, "veto_head.depths"),
+        ({"encoder": "transformer"}, "veto_head.encoder"),
+        ({"encoder": "sets", "inputs": "features+neighbours"}, "encoder=sets reads the sensed"),
         ("on", "need a dict"),
     ]:
         with pytest.raises(ValueError, match=match):
@@ -120,6 +122,46 @@ def test_fit_net_learns_a_rule_deterministically():
     assert (keep == ~truth).mean() > 0.97
     with pytest.raises(ValueError, match="removes no action"):
         fit_net(VetoNet(8, [4]), x, np.zeros_like(y))
+
+
+def _set_rows(rng, n, context=3, slots=4):
+    """Rows laid out as a sets head reads them: ``context`` columns, the own state, then
+    ``slots`` obstacle slots of seven (six columns and a presence bit, zeros where absent); the
+    label of action 0: some sensed obstacle has its first column above 1."""
+    x = rng.normal(size=(n, context + OWN_COLUMNS + slots * OBSTACLE_COLUMNS)).astype(np.float32)
+    obstacles = x[:, context + OWN_COLUMNS :].reshape(n, slots, OBSTACLE_COLUMNS)
+    real = rng.random((n, slots)) < 0.6
+    obstacles[..., -1] = real
+    obstacles[~real] = 0.0
+    y = np.zeros((n, 5), dtype=bool)
+    y[:, 0] = ((obstacles[..., 0] > 1) & real).any(axis=1)
+    return x, y
+
+
+def test_a_sets_head_reads_the_sensed_obstacles_as_a_set():
+    rng = np.random.default_rng(1)
+    x, y = _set_rows(rng, 6000)
+    net = VetoNet(x.shape[1], [32], n_obstacles=4)
+    fit_net(net, x, y, epochs=20, seed=0, batch_size=256)
+    assert net.mlp.token_std.ne(1).all(), "the tokens' standardisation was not set"
+    test, truth = _set_rows(rng, 2000)
+    with torch.no_grad():
+        keep = net.keep(torch.as_tensor(test), {"threshold": 0.5}).numpy()
+        assert (keep[:, 0] == ~truth[:, 0]).mean() > 0.95
+        # the same obstacles in other slots, and junk in the empty slots, give the same logits
+        start = 3 + OWN_COLUMNS
+        slots = torch.as_tensor(test[:, start:]).reshape(len(test), 4, OBSTACLE_COLUMNS)
+        shuffled = torch.as_tensor(test).clone()
+        shuffled[:, start:] = slots[:, [2, 0, 3, 1]].reshape(len(test), -1)
+        junk = torch.as_tensor(test).clone()
+        junk_slots = junk[:, start:].reshape(len(test), 4, OBSTACLE_COLUMNS)
+        empty = junk_slots[..., -1] < 0.5
+        junk_slots[..., :-1][empty] = 5.0
+        logits = net(torch.as_tensor(test))
+        torch.testing.assert_close(net(shuffled), logits)
+        torch.testing.assert_close(net(junk), logits)
+    with pytest.raises(ValueError, match="cannot end with 9 obstacle slots"):
+        VetoNet(20, [8], n_obstacles=9)
 
 
 def test_weights_make_a_fit_learn_its_rare_rows():
@@ -365,6 +407,24 @@ def test_a_depth_head_is_fitted_to_the_safety_at_each_depth(tmp_path):
     loaded = PPO.load(path, device="cpu")
     assert loaded.policy.veto_head["depths"] is True
     assert torch.equal(loaded.policy.veto_net.keep(features, loaded.policy.veto_head), keep)
+
+
+def test_a_sets_head_is_fitted_saved_and_loaded(tmp_path):
+    settings = {"encoder": "sets", "inputs": "features+neighbours+obstacles", "net_arch": [16]}
+    model = load_with_veto_head(SOURCE, settings)
+    assert type(model.policy.veto_net.mlp).__name__ == "SetHead"
+    fit_veto_head(model, "obstacles-3", log=None, **TINY)
+    rows = _rows(model, seed=3, episodes=1)
+    path = tmp_path / "sets.zip"
+    model.save(path)
+    loaded = PPO.load(path, device="cpu")
+    assert loaded.policy.veto_head["encoder"] == "sets"
+    for (name, a), b in zip(
+        model.policy.veto_net.state_dict().items(), loaded.policy.veto_net.state_dict().values()
+    ):
+        assert torch.equal(a, b), name
+    again = _rows(loaded, seed=3, episodes=1)
+    np.testing.assert_array_equal(np.concatenate(rows.chosen), np.concatenate(again.chosen))
 
 
 def test_a_neighbours_head_reads_the_communicated_states_and_both_parts_of_the_mask():
