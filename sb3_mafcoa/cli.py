@@ -241,7 +241,7 @@ def cmd_veto(args: argparse.Namespace) -> int:
     from envs.scenarios import make_env
     from sb3_mafcoa.model_io import atomic_write_json, describe_mismatch, load_with_veto_head
     from sb3_mafcoa.ship import portable
-    from sb3_mafcoa.veto import fit_veto_head
+    from sb3_mafcoa.veto import Perturbation, fit_veto_head
 
     if (args.out is None) == (args.ship is None):
         raise ConfigError("veto: give exactly one of --out and --ship")
@@ -269,7 +269,18 @@ def cmd_veto(args: argparse.Namespace) -> int:
         seed=args.seed,
         deep_weight=args.deep_weight,
     )
-    report = fit_veto_head(model, scenario, **fit)
+    if args.perturb_copies:  # in the command only where used, so earlier commands read as before
+        fit.update(
+            perturb_copies=args.perturb_copies,
+            perturb_scale=args.perturb_scale,
+            perturb_near=args.perturb_near,
+        )
+    try:
+        perturbation = Perturbation(args.perturb_copies, args.perturb_scale, args.perturb_near)
+    except ValueError as exc:
+        raise ConfigError(f"veto: --perturb-*: {exc}") from exc
+    kwargs = {k: v for k, v in fit.items() if not k.startswith("perturb_")}
+    report = fit_veto_head(model, scenario, perturbation=perturbation, **kwargs)
     flags = " ".join(
         f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
         for k, v in fit.items()
@@ -567,6 +578,24 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=1.0,
         help="loss weight of the obstacle removals the 1-step rule does not make (default 1)",
+    )
+    p.add_argument(
+        "--perturb-copies",
+        type=int,
+        default=0,
+        help="perturbed copies of each row near an obstacle, obstacles moved (P28; default 0)",
+    )
+    p.add_argument(
+        "--perturb-scale",
+        type=float,
+        default=0.02,
+        help="standard deviation of a copy's obstacle moves per coordinate (default 0.02)",
+    )
+    p.add_argument(
+        "--perturb-near",
+        type=float,
+        default=0.25,
+        help="a row is near where a sensed obstacle's surface is within this (default 0.25)",
     )
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.add_argument(

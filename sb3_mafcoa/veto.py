@@ -20,6 +20,10 @@ Episode seeds count up from ``first_seed`` (50000, apart from every evaluation s
 ``deep_weight`` weighs the obstacle part's deep removals (the actions the rule removes and the
 exact 1-step rule keeps: those that collide only later) that many times in the loss; they are
 0.03% of the actions and decide most of the mask's gain over the 1-step rule (P25, P26).
+``perturbation`` (P28) adds, for each recorded row with a sensed obstacle's surface within
+``near``, ``copies`` rows with the sensed obstacles moved a little (:func:`perturbed_copies`),
+their features and labels computed afresh: more rows near the rule's boundary, where the heads
+miss (P27 found half of their contacts at a step where another action was clear).
 The class-balanced binary cross-entropy is written here rather than taken from a library:
 ``torch.nn.BCEWithLogitsLoss`` with ``pos_weight`` is the loss; the loop around it is ten lines.
 """
@@ -65,6 +69,7 @@ class VetoRows:
     removed: list[np.ndarray] = field(default_factory=list)
     chosen: list[np.ndarray] = field(default_factory=list)
     deep: list[np.ndarray] = field(default_factory=list)
+    perturbed: int = 0  # how many rows are perturbed copies (their ``chosen`` is -1)
 
     def __len__(self) -> int:
         return sum(len(f) for f in self.features)
@@ -133,14 +138,88 @@ def loss_weights(deep: np.ndarray, deep_weight: float) -> np.ndarray | None:
     return np.where(deep, deep_weight, 1.0).astype(np.float32)
 
 
+@dataclass(frozen=True)
+class Perturbation:
+    """Perturbed copies of the rows near an obstacle (:func:`perturbed_copies`; P28).
+
+    :param copies: copies per near row (0: none).
+    :param scale: standard deviation of the move of each sensed obstacle, per coordinate.
+    :param near: a row is near where a sensed obstacle's surface lies within this distance.
+    """
+
+    copies: int = 0
+    scale: float = 0.02
+    near: float = 0.25
+
+    def __post_init__(self) -> None:
+        if self.copies < 0 or not self.scale >= 0 or not self.near > 0:
+            raise ValueError(
+                f"Perturbation: copies={self.copies}, scale={self.scale}, near={self.near}: "
+                "need copies >= 0, scale >= 0 and near > 0"
+            )
+
+
+def perturbed_copies(
+    obs: dict[str, torch.Tensor],
+    perturbation: Perturbation,
+    agent_radius: float,
+    generator: torch.Generator,
+) -> dict[str, torch.Tensor] | None:
+    """``perturbation.copies`` copies of each row of ``obs`` (a policy's observation batch, as
+    :meth:`~stable_baselines3.common.policies.BasePolicy.obs_to_tensor` gives it) whose sensed
+    obstacles include one with its surface within ``perturbation.near``; in each copy every real
+    obstacle row's relative position moves by a normal draw of ``perturbation.scale`` per
+    coordinate, its surface distance follows (centre distance - radius - ``agent_radius``, as the
+    env writes it) and the real rows are sorted farthest first again. Everything else is the
+    row's own. ``None`` where no row is near or ``copies`` is 0.
+    """
+    rows = obs["obstacles"]
+    real = obs["obstacle_mask"].reshape(rows.shape[:2]) > 0.5
+    near = (real & (rows[..., 5] < perturbation.near)).any(dim=-1)
+    index = near.nonzero().squeeze(-1)
+    if perturbation.copies == 0 or index.numel() == 0:
+        return None
+    index = index.repeat(perturbation.copies)
+    out = {key: value[index].clone() for key, value in obs.items()}
+    rows, real = out["obstacles"], real[index]
+    noise = torch.randn(rows.shape[:2] + (2,), generator=generator).to(rows)
+    rows[..., 0:2] += noise * perturbation.scale * real[..., None]
+    centre = torch.linalg.vector_norm(rows[..., 0:2], dim=-1)
+    rows[..., 5] = torch.where(real, centre - rows[..., 4] - agent_radius, rows[..., 5])
+    key = torch.where(real, centre, torch.full_like(centre, -torch.inf))
+    order = torch.argsort(key, dim=1, descending=True, stable=True)  # padding stays last
+    out["obstacles"] = torch.gather(rows, 1, order[..., None].expand_as(rows))
+    return out
+
+
 class _Recorder:
     """A ``predict`` for :func:`run_episodes_batched` that acts as ``policy`` does (the veto
-    head only once fitted) and keeps each row's features, labels and the policy's choice."""
+    head only once fitted) and keeps each row's features, labels and the policy's choice, and
+    the rows of ``perturbation``'s copies (drawn from ``generator``)."""
 
-    def __init__(self, policy: SafetyMaskMixin, labels: dict[str, Any], rows: VetoRows) -> None:
+    def __init__(
+        self,
+        policy: SafetyMaskMixin,
+        labels: dict[str, Any],
+        rows: VetoRows,
+        perturbation: Perturbation = Perturbation(),
+        generator: torch.Generator | None = None,
+    ) -> None:
         self.policy, self.labels, self.rows = policy, labels, rows
         self.n_agents = policy.observation_space["team_obs"].shape[0]
         self.depths = bool(policy.veto_head["depths"])
+        self.perturbation = perturbation
+        self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
+
+    def _add(self, obs: Any, features: torch.Tensor, chosen: np.ndarray) -> None:
+        policy = self.policy
+        prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
+        self.rows.features.append(policy.veto_inputs(obs, features).cpu().numpy())
+        target, removed = _targets(prepared, self.n_agents, self.labels, self.depths)
+        deep = deep_removals(prepared, self.n_agents, self.labels, removed=removed)
+        self.rows.removed.append(target.cpu().numpy())
+        self.rows.deep.append(deep.cpu().numpy())
+        self.rows.chosen.append(chosen)
 
     @torch.no_grad()
     def predict(
@@ -154,16 +233,16 @@ class _Recorder:
         obs, _ = policy.obs_to_tensor(observation)
         features = policy._actor_features(obs)
         logits = policy.action_net(policy.mlp_extractor.forward_actor(features))
-        prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
         assert policy.veto_net is not None
         keep = policy.acting_keep(obs, features, use_head=bool(policy.veto_net.fitted))
         actions = policy._distribution(logits, keep).get_actions(deterministic=deterministic)
-        self.rows.features.append(policy.veto_inputs(obs, features).cpu().numpy())
-        target, removed = _targets(prepared, self.n_agents, self.labels, self.depths)
-        deep = deep_removals(prepared, self.n_agents, self.labels, removed=removed)
-        self.rows.removed.append(target.cpu().numpy())
-        self.rows.deep.append(deep.cpu().numpy())
-        self.rows.chosen.append(actions.cpu().numpy())
+        self._add(obs, features, actions.cpu().numpy())
+        radius = self.labels["agent_radius"]
+        copies = perturbed_copies(obs, self.perturbation, radius, self.generator)
+        if copies is not None:
+            copy_features = policy._actor_features(copies)
+            self._add(copies, copy_features, np.full(len(copy_features), -1))
+            self.rows.perturbed += len(copy_features)
         return actions.cpu().numpy(), None
 
 
@@ -232,13 +311,21 @@ def fit_net(
 
 
 def gather(
-    model: PPO, scenario: str, n_obstacles: int, first_seed: int, episodes: int, rows: VetoRows
+    model: PPO,
+    scenario: str,
+    n_obstacles: int,
+    first_seed: int,
+    episodes: int,
+    rows: VetoRows,
+    perturbation: Perturbation = Perturbation(),
+    generator: torch.Generator | None = None,
 ) -> list:
     """Play ``episodes`` deterministic episodes of ``scenario`` at ``n_obstacles`` (seeds from
-    ``first_seed``) with ``model``'s policy, adding every row to ``rows``; the results."""
+    ``first_seed``) with ``model``'s policy, adding every row to ``rows`` (and ``perturbation``'s
+    copies, drawn from ``generator``); the results."""
     policy = model.policy
     labels = policy.veto_head["labels"]
-    recorder = _Recorder(policy, labels, rows)
+    recorder = _Recorder(policy, labels, rows, perturbation, generator)
     return run_episodes_batched(
         lambda: make_env(scenario, n_obstacles=n_obstacles), recorder, first_seed, episodes
     )
@@ -256,6 +343,7 @@ def fit_veto_head(
     seed: int = 0,
     first_seed: int = FIRST_SEED,
     deep_weight: float = 1.0,
+    perturbation: Perturbation = Perturbation(),
     log: Callable[[str], None] | None = _say,
 ) -> list[dict[str, Any]]:
     """Fit ``model``'s veto head (module docstring); one dict of figures per round.
@@ -272,6 +360,8 @@ def fit_veto_head(
     :param seed: the head's initialisation and minibatch order.
     :param first_seed: the first episode seed.
     :param deep_weight: the loss weight of the deep removals (module docstring; 1: none).
+    :param perturbation: the perturbed copies of the rows near an obstacle (module docstring;
+        none by default); their noise is drawn from ``seed``.
     :param log: where progress lines go (``None``: nowhere).
     :raises ValueError: no head to fit, a team-size mismatch, a label rule that contradicts the
         env, or a count out of range.
@@ -309,13 +399,16 @@ def fit_veto_head(
     say = log or (lambda _: None)
     policy.set_training_mode(False)
     rows, next_seed, report = VetoRows(), first_seed, []
+    generator = torch.Generator().manual_seed(seed)
     plan = [[(k, episodes) for k in gather_obstacles]]
     plan += [[(round_obstacles, round_episodes)] for _ in range(rounds)]
     for k, batches in enumerate(plan):
         start, before = time.perf_counter(), len(rows)
         wins = 0
         for n_obstacles, count in batches:
-            results = gather(model, scenario, n_obstacles, next_seed, count, rows)
+            results = gather(
+                model, scenario, n_obstacles, next_seed, count, rows, perturbation, generator
+            )
             wins += sum(r.success for r in results)
             say(
                 f"veto round {k}: {count} episodes at {n_obstacles} obstacles from seed "
@@ -334,6 +427,7 @@ def fit_veto_head(
             "rollout_success": wins / sum(c for _, c in batches),
             "new_rows": len(rows) - before,
             "rows": len(rows),
+            "perturbed_rows": rows.perturbed,
             "removed_share": float(removed.mean()),
             "deep_share": float(rows.deep_bits().mean()),
             "fit_loss": loss,
@@ -341,9 +435,10 @@ def fit_veto_head(
             "fit_s": round(time.perf_counter() - start - gather_s, 1),
         }
         report.append(entry)
+        copies = f"; {rows.perturbed:,} perturbed copies" if rows.perturbed else ""
         say(
             f"veto round {k}: fitted on {entry['rows']:,} rows ({entry['removed_share']:.2%} of "
-            f"the label bits set), loss {loss:.4f}, {entry['gather_s']} s rollouts, "
+            f"the label bits set{copies}), loss {loss:.4f}, {entry['gather_s']} s rollouts, "
             f"{entry['fit_s']} s fit"
         )
     return report

@@ -17,6 +17,7 @@ from sb3_mafcoa.model_io import load_with_veto_head
 from sb3_mafcoa.pretrained import pretrained_path
 from sb3_mafcoa.safety import deepest_safe, safe_actions, safe_depths, teammate_clear
 from sb3_mafcoa.veto import (
+    Perturbation,
     VetoRows,
     _Recorder,
     deep_removals,
@@ -24,6 +25,7 @@ from sb3_mafcoa.veto import (
     fit_veto_head,
     gather,
     loss_weights,
+    perturbed_copies,
     veto_labels,
 )
 from sb3_mafcoa.veto_net import (
@@ -558,6 +560,84 @@ def test_fit_veto_head_refuses_bad_input():
         fit_veto_head(bad, "obstacles-3", log=None, **TINY)
 
 
+def _near_obs(policy, seed=3):
+    """The observations of one obstacles-3 episode at 24 obstacles played by ``policy``, as
+    tensors."""
+    batch, _ = _played(policy.predict, policy, 24, seed, 1)
+    return obs_as_tensor(batch, "cpu")
+
+
+def test_perturbed_copies_move_the_sensed_obstacles_of_the_rows_near_one():
+    policy = PPO.load(SOURCE, device="cpu").policy
+    obs = _near_obs(policy)
+    rows, real = obs["obstacles"], obs["obstacle_mask"] > 0.5
+    near = (real & (rows[..., 5] < 0.1)).any(-1)
+    assert 0 < near.sum() < len(near)
+    # unmoved copies are the near rows themselves, surface distances as the env writes them
+    still = perturbed_copies(obs, Perturbation(2, 0.0, 0.1), 0.05, torch.Generator())
+    for key, value in obs.items():
+        torch.testing.assert_close(still[key], value[near].repeat(2, *[1] * (value.dim() - 1)))
+
+    def draw():
+        return perturbed_copies(
+            obs, Perturbation(3, 0.05, 0.1), 0.05, torch.Generator().manual_seed(1)
+        )
+
+    moved, again = draw(), draw()
+    assert len(moved["obstacles"]) == 3 * int(near.sum())
+    for key, value in obs.items():
+        torch.testing.assert_close(moved[key], again[key])  # the generator's seed decides
+        if key != "obstacles":  # only the sensed obstacles move
+            torch.testing.assert_close(moved[key], value[near].repeat(3, *[1] * (value.dim() - 1)))
+    o, m = moved["obstacles"], moved["obstacle_mask"] > 0.5
+    original = obs["obstacles"][near].repeat(3, 1, 1)
+    assert not torch.allclose(o[..., 0:2], original[..., 0:2])
+    torch.testing.assert_close(o[~m], original[~m])  # padding rows untouched, still after
+    centre = torch.linalg.vector_norm(o[..., 0:2], dim=-1)
+    torch.testing.assert_close(o[..., 5][m], (centre - o[..., 4] - 0.05)[m])
+    key = torch.where(m, centre, torch.full_like(centre, -1.0))
+    assert bool((key[:, :-1] >= key[:, 1:]).all())  # farthest first again
+    assert perturbed_copies(obs, Perturbation(0), 0.05, torch.Generator()) is None
+    far = Perturbation(2, 0.05, 1e-9)
+    assert perturbed_copies(obs, far, 0.05, torch.Generator()) is None
+    for bad in (dict(copies=-1), dict(scale=-0.1), dict(near=0.0)):
+        with pytest.raises(ValueError, match="need copies >= 0, scale >= 0 and near > 0"):
+            Perturbation(**bad)
+
+
+def test_a_fit_with_perturbed_copies_labels_them_afresh():
+    model = load_with_veto_head(SOURCE, {})
+    policy = model.policy
+    perturbation = Perturbation(2, 0.03, 0.1)
+    rows, seen = VetoRows(), []
+    generator = torch.Generator().manual_seed(5)
+    recorder = _Recorder(policy, policy.veto_head["labels"], rows, perturbation, generator)
+
+    def predict(observation, deterministic=True):
+        seen.append(observation)
+        return recorder.predict(observation)
+
+    _played(predict, policy, 24, 3, 1)
+    chosen = np.concatenate(rows.chosen)
+    assert rows.perturbed == int((chosen == -1).sum()) > 0
+    # each step's copies, drawn again in order from the same seed, give the recorded rows
+    generator, features, labels = torch.Generator().manual_seed(5), [], []
+    with torch.no_grad():
+        for o in seen:
+            tensor, _ = policy.obs_to_tensor(o)
+            copies = perturbed_copies(tensor, perturbation, 0.05, generator)
+            if copies is not None:
+                features.append(policy.veto_inputs(copies, policy._actor_features(copies)))
+                prepared = preprocess_obs(copies, policy.observation_space, normalize_images=False)
+                labels.append(veto_labels(prepared, 3, policy.veto_head["labels"]))
+    x, y = rows.arrays()
+    np.testing.assert_allclose(x[chosen == -1], torch.cat(features).numpy(), atol=1e-5)
+    np.testing.assert_array_equal(y[chosen == -1], torch.cat(labels).numpy())
+    assert y[chosen == -1].mean() > y[chosen != -1].mean()  # the copies sit nearer the boundary
+    report = fit_veto_head(model, "obstacles-3", log=None, perturbation=perturbation, **TINY)
+    assert 0 < report[0]["perturbed_rows"] < report[1]["perturbed_rows"] < report[1]["rows"]
+
+
 def test_veto_cli(vetoed, tmp_path, capsys):
     model, _ = vetoed
     source = str(SOURCE)
@@ -566,6 +646,8 @@ def test_veto_cli(vetoed, tmp_path, capsys):
     assert "exactly one of --out and --ship" in capsys.readouterr().err
     assert cli_main(["veto", source, "--out", str(out), "--set", "threshold=2"]) == 2
     assert "veto_head.threshold=2" in capsys.readouterr().err
+    assert cli_main(["veto", source, "--out", str(out), "--perturb-copies", "-2"]) == 2
+    assert "copies=-2" in capsys.readouterr().err
     args = ["--episodes", "3", "--gather-obstacles", "24", "--rounds", "0", "--epochs", "1"]
     deep = ["--deep-weight", "4"]
     assert (
@@ -575,7 +657,7 @@ def test_veto_cli(vetoed, tmp_path, capsys):
     assert "veto round 0: fitted on" in captured.out
     record = json.loads(out.with_suffix(".json").read_text())
     assert record["veto_head"]["threshold"] == 0.4 and len(record["rounds"]) == 1
-    assert "--deep-weight 4.0 --set threshold=0.4 --out" in record["command"]
+    assert "--deep-weight 4.0 --set threshold=0.4 --out" in record["command"]  # no --perturb-*
     assert PPO.load(out, device="cpu").policy.veto_head["threshold"] == 0.4
     assert cli_main(["veto", str(out), "--out", str(tmp_path / "w.zip"), *args]) == 2
     assert "already holds a veto head" in capsys.readouterr().err
