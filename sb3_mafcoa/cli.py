@@ -269,21 +269,21 @@ def cmd_veto(args: argparse.Namespace) -> int:
         seed=args.seed,
         deep_weight=args.deep_weight,
     )
-    if args.perturb_copies:  # in the command only where used, so earlier commands read as before
-        fit.update(
-            perturb_copies=args.perturb_copies,
-            perturb_scale=args.perturb_scale,
-            perturb_near=args.perturb_near,
-        )
     try:
         perturbation = Perturbation(args.perturb_copies, args.perturb_scale, args.perturb_near)
     except ValueError as exc:
         raise ConfigError(f"veto: --perturb-*: {exc}") from exc
-    kwargs = {k: v for k, v in fit.items() if not k.startswith("perturb_")}
-    report = fit_veto_head(model, scenario, perturbation=perturbation, **kwargs)
+    report = fit_veto_head(model, scenario, perturbation=perturbation, **fit)
+    recorded = dict(fit)
+    if perturbation.copies:  # in the command only where used, so earlier commands read as before
+        recorded.update(
+            perturb_copies=perturbation.copies,
+            perturb_scale=perturbation.scale,
+            perturb_near=perturbation.near,
+        )
     flags = " ".join(
         f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
-        for k, v in fit.items()
+        for k, v in recorded.items()
     )
     compact = {k: json.dumps(v, separators=(",", ":")) for k, v in settings.items()}
     flags += "".join(f" --set {shlex.quote(f'{k}={v}')}" for k, v in compact.items())

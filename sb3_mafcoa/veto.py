@@ -69,10 +69,14 @@ class VetoRows:
     removed: list[np.ndarray] = field(default_factory=list)
     chosen: list[np.ndarray] = field(default_factory=list)
     deep: list[np.ndarray] = field(default_factory=list)
-    perturbed: int = 0  # how many rows are perturbed copies (their ``chosen`` is -1)
 
     def __len__(self) -> int:
         return sum(len(f) for f in self.features)
+
+    @property
+    def perturbed(self) -> int:
+        """How many rows are perturbed copies (:func:`perturbed_copies`; their ``chosen`` is -1)."""
+        return sum(int((c == -1).sum()) for c in self.chosen)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         return np.concatenate(self.features), np.concatenate(self.removed)
@@ -242,7 +246,6 @@ class _Recorder:
         if copies is not None:
             copy_features = policy._actor_features(copies)
             self._add(copies, copy_features, np.full(len(copy_features), -1))
-            self.rows.perturbed += len(copy_features)
         return actions.cpu().numpy(), None
 
 
@@ -435,7 +438,9 @@ def fit_veto_head(
             "fit_s": round(time.perf_counter() - start - gather_s, 1),
         }
         report.append(entry)
-        copies = f"; {rows.perturbed:,} perturbed copies" if rows.perturbed else ""
+        copies = (
+            f"; {entry['perturbed_rows']:,} perturbed copies" if entry["perturbed_rows"] else ""
+        )
         say(
             f"veto round {k}: fitted on {entry['rows']:,} rows ({entry['removed_share']:.2%} of "
             f"the label bits set{copies}), loss {loss:.4f}, {entry['gather_s']} s rollouts, "
