@@ -273,8 +273,14 @@ def cmd_veto(args: argparse.Namespace) -> int:
         perturbation = Perturbation(args.perturb_copies, args.perturb_scale, args.perturb_near)
     except ValueError as exc:
         raise ConfigError(f"veto: --perturb-*: {exc}") from exc
-    report = fit_veto_head(model, scenario, perturbation=perturbation, **fit)
+    contact = model.policy.veto_head["contact"]
+    contact_fit = _contact_fit(args, "veto")
+    report = fit_veto_head(
+        model, scenario, perturbation=perturbation, contact_fit=contact_fit, **fit
+    )
     recorded = dict(fit)
+    if contact:  # as with the copies: in the command only where used
+        recorded.update(contact_samples=contact_fit.samples, contact_epochs=contact_fit.epochs)
     if perturbation.copies:  # in the command only where used, so earlier commands read as before
         recorded.update(
             perturb_copies=perturbation.copies,
@@ -305,6 +311,58 @@ def cmd_veto(args: argparse.Namespace) -> int:
     print(
         f"wrote {args.out} and {Path(args.out).with_suffix('.json')}: {args.model} with a "
         f"fitted veto head {model.policy.veto_head}"
+    )
+    return 0
+
+
+def _contact_fit(args: argparse.Namespace, command: str) -> Any:
+    from sb3_mafcoa.contact import ContactFit
+
+    try:
+        return ContactFit(args.contact_samples, args.contact_epochs, args.seed)
+    except ValueError as exc:
+        raise ConfigError(f"{command}: --contact-*: {exc}") from exc
+
+
+def cmd_contact(args: argparse.Namespace) -> int:
+    from envs.scenarios import make_env
+    from sb3_mafcoa.model_io import atomic_save, atomic_write_json, load_model
+    from sb3_mafcoa.ship import portable
+    from sb3_mafcoa.veto import add_contact_part
+
+    if (args.out is None) == (args.ship is None):
+        raise ConfigError("contact: give exactly one of --out and --ship")
+    if args.ship:  # before the fit: a wrong source or name fails at once
+        from sb3_mafcoa.ship import shipped_source
+
+        shipped_source(args.model, args.ship)
+    fit = _contact_fit(args, "contact")
+    env = make_env(args.scenario) if args.scenario else None
+    model = load_model(
+        args.model, env.observation_space(env.possible_agents[0]) if env is not None else None
+    )
+    n_agents = model.observation_space["team_obs"].shape[0]
+    scenario = args.scenario or f"obstacles-{n_agents}"
+    report = add_contact_part(model, scenario, fit)
+    where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
+    command = (
+        f"python -m sb3_mafcoa contact {portable(args.model)} --scenario {scenario} "
+        f"--contact-samples {fit.samples} --contact-epochs {fit.epochs} --seed {fit.seed} {where}"
+    )
+    if args.ship:
+        from sb3_mafcoa.ship import ship_vetoed
+
+        entry = ship_vetoed(
+            args.model, args.ship, model, command, report, args.eval_episodes, "contact_fit"
+        )
+        print(json.dumps(entry, indent=2))
+        return 0
+    atomic_save(model, args.out)
+    record = {"command": command, "veto_head": model.policy.veto_head, "contact_fit": report}
+    atomic_write_json(record, Path(args.out).with_suffix(".json"))
+    print(
+        f"wrote {args.out} and {Path(args.out).with_suffix('.json')}: {args.model} with a "
+        "fitted contact part in its veto head"
     )
     return 0
 
@@ -597,6 +655,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.25,
         help="a row is near where a sensed obstacle's surface is within this (default 0.25)",
     )
+    _add_contact_arguments(p)
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.add_argument(
         "--set",
@@ -605,7 +664,51 @@ def build_parser() -> argparse.ArgumentParser:
         help="head setting, e.g. threshold=0.5 or net_arch=[128,128] (default: the head's defaults)",
     )
     p.set_defaults(func=cmd_veto)
+
+    p = sub.add_parser(
+        "contact",
+        help="copy a checkpoint whose veto head is fitted with a learned contact part added to "
+        "the head (sb3_mafcoa.contact): fitted on synthetic single-obstacle rows to the exact "
+        "1-step rule, it bounds the head's obstacle flags",
+    )
+    p.add_argument(
+        "model", help="checkpoint zip with a fitted veto head (python -m sb3_mafcoa veto)"
+    )
+    p.add_argument(
+        "--out", help="zip to write (every other weight unchanged), and a .json beside it"
+    )
+    p.add_argument(
+        "--ship",
+        metavar="NAME",
+        help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
+        "(MODEL must be a shipped checkpoint)",
+    )
+    p.add_argument(
+        "--scenario", help="the env the rows follow (default: obstacles-N for the model's N)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="the rows' draws, weights and batch order")
+    _add_contact_arguments(p)
+    p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
+    p.set_defaults(func=cmd_contact)
     return parser
+
+
+def _add_contact_arguments(p: argparse.ArgumentParser) -> None:
+    from sb3_mafcoa.contact import DEFAULT_CONTACT_FIT
+
+    p.add_argument(
+        "--contact-samples",
+        type=int,
+        default=DEFAULT_CONTACT_FIT.samples,
+        help="synthetic rows of a contact part's fit, drawn from --seed (with veto: used only "
+        f"with --set contact=true; default {DEFAULT_CONTACT_FIT.samples:,})",
+    )
+    p.add_argument(
+        "--contact-epochs",
+        type=int,
+        default=DEFAULT_CONTACT_FIT.epochs,
+        help=f"passes over them (default {DEFAULT_CONTACT_FIT.epochs})",
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

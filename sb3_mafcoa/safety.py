@@ -51,6 +51,7 @@ from torch import Tensor
 from envs.formation.formation import ACTION_DIRECTIONS, DT, N_ACTIONS
 from envs.least_cost import LeastCostExpert
 from envs.observations import agent_batch
+from sb3_mafcoa.contact import contact_tokens
 from sb3_mafcoa.obs_utils import agent_index, own_rows
 from sb3_mafcoa.veto_net import (
     VetoNet,
@@ -449,6 +450,7 @@ class SafetyMaskMixin(ActorCriticPolicy):
             self.observation_space["obstacles"].shape[0]
             if self.veto_head["encoder"] == "sets"
             else None,
+            contact=self.veto_head["contact"],
         ).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -519,8 +521,20 @@ class SafetyMaskMixin(ActorCriticPolicy):
             keep = mask_keep if mask_keep is not None else self.safe_actions(obs)
         if self.veto_net is None or not use_head:
             return keep
-        learned = self.veto_net.keep(self.veto_inputs(obs, features), self.veto_head)
+        learned = self.veto_net.keep(
+            self.veto_inputs(obs, features), self.veto_head, self.contact_keep(obs)
+        )
         return learned if keep is None else narrow(keep, learned)
+
+    def contact_keep(self, obs: PyTorchObs) -> Tensor | None:
+        """The actions the veto head's contact part keeps ``(B, 5)``
+        (:class:`~sb3_mafcoa.contact.ContactNet`), or ``None`` where it has none."""
+        if self.veto_net is None or self.veto_net.contact is None:
+            return None
+        assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
+        prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
+        n_agents = self.observation_space["team_obs"].shape[0]
+        return self.veto_net.contact.keep(*contact_tokens(prepared, n_agents))
 
     def safe_actions(self, obs: PyTorchObs) -> Tensor | None:
         """The actions the mask keeps ``(B, 5)`` (also with ``acts: false``), or ``None``

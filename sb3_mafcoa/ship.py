@@ -240,12 +240,19 @@ def ship_shielded(
 
 
 def ship_vetoed(
-    source: str | Path, name: str, model: Any, command: str, report: list, episodes: int = 100
+    source: str | Path,
+    name: str,
+    model: Any,
+    command: str,
+    report: list | dict,
+    episodes: int = 100,
+    fit_key: str = "veto_fit",
 ) -> dict[str, Any]:
     """Ship ``model`` (a shipped checkpoint ``source`` with its veto head fitted by
-    :func:`sb3_mafcoa.veto.fit_veto_head`) as ``checkpoints/<name>.zip``; its manifest entry
-    holds ``source``'s commands, then ``command``, the fit's figures per round (``report``) and
-    its own evaluations on ``source``'s evaluation env.
+    :func:`sb3_mafcoa.veto.fit_veto_head`, or given a contact part by
+    :func:`sb3_mafcoa.veto.add_contact_part`) as ``checkpoints/<name>.zip``; its manifest entry
+    holds ``source``'s commands, then ``command``, the fit's figures (``report``, under
+    ``fit_key``) and its own evaluations on ``source``'s evaluation env.
 
     :raises ValueError: ``source`` is not a shipped checkpoint, or ``name`` is ``source``'s own.
     """
@@ -253,7 +260,7 @@ def ship_vetoed(
 
     entry = shipped_source(source, name)
     atomic_save(model, CHECKPOINT_DIR / f"{name}.zip")
-    extra = {"veto_head": model.policy.veto_head, "veto_fit": report}
+    extra = {"veto_head": model.policy.veto_head, fit_key: report}
     return _ship_derived(source, name, entry, model, command, extra, episodes)
 
 

@@ -42,6 +42,7 @@ from stable_baselines3.common.preprocessing import preprocess_obs
 from torch import nn
 
 from envs.scenarios import make_env, scenario_config
+from sb3_mafcoa.contact import DEFAULT_CONTACT_FIT, ContactFit, ContactNet, fit_contact
 from sb3_mafcoa.evaluation import run_episodes_batched
 from sb3_mafcoa.safety import (
     SafetyMaskMixin,
@@ -347,9 +348,13 @@ def fit_veto_head(
     first_seed: int = FIRST_SEED,
     deep_weight: float = 1.0,
     perturbation: Perturbation = Perturbation(),
+    contact_fit: ContactFit = DEFAULT_CONTACT_FIT,
     log: Callable[[str], None] | None = _say,
 ) -> list[dict[str, Any]]:
-    """Fit ``model``'s veto head (module docstring); one dict of figures per round.
+    """Fit ``model``'s veto head (module docstring); one dict of figures per round. A head with
+    ``contact: true`` has its contact part fitted first (:func:`~sb3_mafcoa.contact.fit_contact`
+    with ``contact_fit``; its figures in round 0's dict, ``contact_fit``), so that it acts in the
+    rounds after round 0 with the rest of the head.
 
     :param model: a PPO whose policy was built with ``veto_head`` settings.
     :param scenario: the scenario whose env the rows come from (its team size must be the
@@ -365,6 +370,7 @@ def fit_veto_head(
     :param deep_weight: the loss weight of the deep removals (module docstring; 1: none).
     :param perturbation: the perturbed copies of the rows near an obstacle (module docstring;
         none by default); their noise is drawn from ``seed``.
+    :param contact_fit: how a contact part is fitted (only with ``contact: true``).
     :param log: where progress lines go (``None``: nowhere).
     :raises ValueError: no head to fit, a team-size mismatch, a label rule that contradicts the
         env, or a count out of range.
@@ -401,6 +407,9 @@ def fit_veto_head(
         )
     say = log or (lambda _: None)
     policy.set_training_mode(False)
+    contact = None
+    if policy.veto_net.contact is not None:
+        contact = fit_contact(policy.veto_net.contact, config, contact_fit, say)
     rows, next_seed, report = VetoRows(), first_seed, []
     generator = torch.Generator().manual_seed(seed)
     plan = [[(k, episodes) for k in gather_obstacles]]
@@ -437,6 +446,8 @@ def fit_veto_head(
             "gather_s": round(gather_s, 1),
             "fit_s": round(time.perf_counter() - start - gather_s, 1),
         }
+        if k == 0 and contact is not None:
+            entry["contact_fit"] = contact
         report.append(entry)
         copies = (
             f"; {entry['perturbed_rows']:,} perturbed copies" if entry["perturbed_rows"] else ""
@@ -446,4 +457,45 @@ def fit_veto_head(
             f"the label bits set{copies}), loss {loss:.4f}, {entry['gather_s']} s rollouts, "
             f"{entry['fit_s']} s fit"
         )
+    return report
+
+
+def add_contact_part(
+    model: PPO,
+    scenario: str,
+    fit: ContactFit = DEFAULT_CONTACT_FIT,
+    log: Callable[[str], None] | None = _say,
+) -> dict[str, Any]:
+    """Give ``model``'s fitted veto head a fitted contact part (:mod:`sb3_mafcoa.contact`) and
+    set ``contact: true`` in its settings and ``model.policy_kwargs`` (so its zip holds it); the
+    rest of the head and the policy stay as they are. Returns the fit's figures.
+
+    :param model: a PPO whose policy holds a fitted veto head without a contact part.
+    :param scenario: the scenario whose env the synthetic rows follow (its team size must be the
+        policy's: the rows do not depend on it, the check is that the model is for this env).
+    :raises ValueError: no fitted head, a head with a contact part already, a team-size mismatch.
+    """
+    policy = model.policy
+    if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
+        raise ValueError(
+            "add_contact_part: the policy has no veto head; fit one first (python -m sb3_mafcoa "
+            "veto), or fit both at once with --set contact=true"
+        )
+    if not bool(policy.veto_net.fitted):
+        raise ValueError("add_contact_part: the policy's veto head is not fitted; fit it first")
+    if policy.veto_net.contact is not None:
+        raise ValueError("add_contact_part: the policy's veto head has a contact part already")
+    config = scenario_config(scenario)
+    n_agents = policy.observation_space["team_obs"].shape[0]
+    if config.n_agents != n_agents:
+        raise ValueError(
+            f"add_contact_part: scenario {scenario!r} has {config.n_agents} agents, "
+            f"the policy was trained for {n_agents}"
+        )
+    safety_mask_for_env(policy.veto_head["labels"], config, "veto_head.labels")
+    contact = ContactNet().to(policy.device)
+    report = fit_contact(contact, config, fit, log)
+    policy.veto_net.contact = contact
+    policy.veto_head = {**policy.veto_head, "contact": True}
+    model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
     return report

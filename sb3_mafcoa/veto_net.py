@@ -27,6 +27,11 @@ one shared MLP per sensed obstacle, reading it with the agent's own state, max-p
 sensed obstacles (so their number and order do not matter), then an MLP over the pooled code and
 the other inputs (P27).
 
+With ``contact: true`` the head also holds a contact part (:class:`~sb3_mafcoa.contact.ContactNet`,
+fitted on synthetic single-obstacle rows to the exact 1-step rule, P29): the obstacle part's flags
+act only inside the actions it keeps, all of those where they would leave none; the teammate part
+narrows the choice after that.
+
 ``inputs`` says what it reads: ``features``, the agent's own actor features, and optionally
 (joined with ``+``, in this order) ``neighbours``, the states of the teammates it is linked to in
 the communication graph (:func:`neighbour_rows`: the rows the attention layers read over the same
@@ -45,6 +50,7 @@ import torch
 from torch import Tensor, nn
 
 from envs.formation.formation import N_ACTIONS
+from sb3_mafcoa.contact import ContactNet
 from sb3_mafcoa.obs_utils import agent_index, own_rows
 
 VETO_INPUTS = (
@@ -73,6 +79,8 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     "depths": False,
     # how the inputs are read: one MLP (mlp), or an encoder over the sensed obstacles (sets, P27)
     "encoder": "mlp",
+    # a contact part (sb3_mafcoa.contact) whose kept actions bound the obstacle part's (P29)
+    "contact": False,
 }
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
 VETO_ENCODERS = ("mlp", "sets")
@@ -112,8 +120,9 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
     members = out["members"]
     if isinstance(members, bool) or not isinstance(members, int) or members < 1:
         raise ValueError(f"veto_head.members={members!r}: need an integer >= 1")
-    if not isinstance(out["depths"], bool):
-        raise ValueError(f"veto_head.depths={out['depths']!r}: must be true or false")
+    for key in ("depths", "contact"):
+        if not isinstance(out[key], bool):
+            raise ValueError(f"veto_head.{key}={out[key]!r}: must be true or false")
     if out["inputs"] not in VETO_INPUTS:
         raise ValueError(f"veto_head.inputs={out['inputs']!r}: choose one of {list(VETO_INPUTS)}")
     if out["encoder"] not in VETO_ENCODERS:
@@ -307,6 +316,8 @@ class VetoNet(nn.Module):
     :param depths: sets of five obstacle-part logits (:func:`veto_depths`): 1 for the removals.
     :param n_obstacles: with it, each member is a :class:`SetHead` over that many obstacle slots
         at the end of the inputs (``encoder: sets``); ``None``: an MLP.
+    :param contact: hold a contact part (:class:`~sb3_mafcoa.contact.ContactNet`, ``contact``),
+        fitted apart from the members; ``False``: ``contact`` is ``None``.
     """
 
     def __init__(
@@ -317,6 +328,7 @@ class VetoNet(nn.Module):
         members: int = 1,
         depths: int = 1,
         n_obstacles: int | None = None,
+        contact: bool = False,
     ) -> None:
         super().__init__()
         if parts not in (1, 2):
@@ -342,6 +354,8 @@ class VetoNet(nn.Module):
             build = lambda: SetHead(context, n_obstacles, net_arch, out_dim)  # noqa: E731
         self.mlp = build()
         self.more_members = nn.ModuleList(build() for _ in range(members - 1))
+        # built last, so a head without one draws its members' initial weights as it always did
+        self.contact = ContactNet() if contact else None
 
     @property
     def members(self) -> list[nn.Module]:
@@ -390,11 +404,16 @@ class VetoNet(nn.Module):
         torch.random.set_rng_state(generator_state)
         self.fitted.fill_(False)
 
-    def keep(self, features: Tensor, settings: dict[str, Any]) -> Tensor:
+    def keep(
+        self, features: Tensor, settings: dict[str, Any], contact_keep: Tensor | None = None
+    ) -> Tensor:
         """The actions not flagged ``(B, N_ACTIONS)`` (all where every one is flagged); for a
-        depth head, those not flagged at the largest depth that leaves one.
+        depth head, those not flagged at the largest depth that leaves one; with a contact part,
+        inside ``contact_keep`` (:meth:`~sb3_mafcoa.contact.ContactNet.keep` of the same rows).
 
         :raises RuntimeError: the head has not been fitted.
+        :raises ValueError: a head with a contact part is given no ``contact_keep``, or one
+            without is given one.
         """
         if not bool(self.fitted):
             raise RuntimeError(
@@ -407,4 +426,10 @@ class VetoNet(nn.Module):
         width = self.depths * N_ACTIONS
         safe = ~flagged[..., :width].reshape(-1, self.depths, N_ACTIONS)
         keep = deepest_safe(safe)
+        if (self.contact is None) != (contact_keep is None):
+            raise ValueError(
+                "VetoNet.keep: contact_keep must be given exactly where the head has a contact part"
+            )
+        if contact_keep is not None:
+            keep = narrow(contact_keep, keep)
         return keep if self.parts == 1 else narrow(keep, ~flagged[..., width:])
