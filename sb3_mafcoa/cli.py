@@ -239,7 +239,7 @@ def cmd_shield(args: argparse.Namespace) -> int:
 
 def cmd_veto(args: argparse.Namespace) -> int:
     from envs.scenarios import make_env
-    from sb3_mafcoa.model_io import atomic_write_json, describe_mismatch, load_with_veto_head
+    from sb3_mafcoa.model_io import describe_mismatch, load_with_veto_head
     from sb3_mafcoa.ship import portable
     from sb3_mafcoa.veto import Perturbation, fit_veto_head
 
@@ -297,20 +297,36 @@ def cmd_veto(args: argparse.Namespace) -> int:
     command = (
         f"python -m sb3_mafcoa veto {portable(args.model)} --scenario {scenario} {flags} {where}"
     )
+    return _ship_or_write(args, model, command, report, ("veto_fit", "rounds"), "veto head")
+
+
+def _ship_or_write(
+    args: argparse.Namespace,
+    model: Any,
+    command: str,
+    report: Any,
+    keys: tuple[str, str],
+    what: str,
+) -> int:
+    """The end of ``veto`` and ``contact``: ship ``model`` as ``--ship`` (its fit's figures under
+    ``keys[0]`` in the manifest entry), or write ``--out`` and a .json beside it (under
+    ``keys[1]``)."""
+    from sb3_mafcoa.model_io import atomic_save, atomic_write_json
+
     if args.ship:
         from sb3_mafcoa.ship import ship_vetoed
 
-        entry = ship_vetoed(args.model, args.ship, model, command, report, args.eval_episodes)
+        entry = ship_vetoed(
+            args.model, args.ship, model, command, report, args.eval_episodes, keys[0]
+        )
         print(json.dumps(entry, indent=2))
         return 0
-    from sb3_mafcoa.model_io import atomic_save
-
     atomic_save(model, args.out)
-    record = {"command": command, "veto_head": model.policy.veto_head, "rounds": report}
+    record = {"command": command, "veto_head": model.policy.veto_head, keys[1]: report}
     atomic_write_json(record, Path(args.out).with_suffix(".json"))
     print(
         f"wrote {args.out} and {Path(args.out).with_suffix('.json')}: {args.model} with a "
-        f"fitted veto head {model.policy.veto_head}"
+        f"fitted {what} ({model.policy.veto_head})"
     )
     return 0
 
@@ -326,7 +342,7 @@ def _contact_fit(args: argparse.Namespace, command: str) -> Any:
 
 def cmd_contact(args: argparse.Namespace) -> int:
     from envs.scenarios import make_env
-    from sb3_mafcoa.model_io import atomic_save, atomic_write_json, load_model
+    from sb3_mafcoa.model_io import load_model
     from sb3_mafcoa.ship import portable
     from sb3_mafcoa.veto import add_contact_part
 
@@ -349,22 +365,7 @@ def cmd_contact(args: argparse.Namespace) -> int:
         f"python -m sb3_mafcoa contact {portable(args.model)} --scenario {scenario} "
         f"--contact-samples {fit.samples} --contact-epochs {fit.epochs} --seed {fit.seed} {where}"
     )
-    if args.ship:
-        from sb3_mafcoa.ship import ship_vetoed
-
-        entry = ship_vetoed(
-            args.model, args.ship, model, command, report, args.eval_episodes, "contact_fit"
-        )
-        print(json.dumps(entry, indent=2))
-        return 0
-    atomic_save(model, args.out)
-    record = {"command": command, "veto_head": model.policy.veto_head, "contact_fit": report}
-    atomic_write_json(record, Path(args.out).with_suffix(".json"))
-    print(
-        f"wrote {args.out} and {Path(args.out).with_suffix('.json')}: {args.model} with a "
-        "fitted contact part in its veto head"
-    )
-    return 0
+    return _ship_or_write(args, model, command, report, ("contact_fit",) * 2, "contact part")
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:

@@ -335,6 +335,23 @@ def gather(
     )
 
 
+def _env_config(policy: SafetyMaskMixin, scenario: str, caller: str) -> Any:
+    """The env config of ``scenario``, checked against ``policy``'s team size and its head's
+    label settings.
+
+    :raises ValueError: naming ``caller``, the scenario and the team sizes.
+    """
+    config = scenario_config(scenario)
+    n_agents = policy.observation_space["team_obs"].shape[0]
+    if config.n_agents != n_agents:
+        raise ValueError(
+            f"{caller}: scenario {scenario!r} has {config.n_agents} agents, "
+            f"the policy was trained for {n_agents}"
+        )
+    safety_mask_for_env(policy.veto_head["labels"], config, "veto_head.labels")
+    return config
+
+
 def fit_veto_head(
     model: PPO,
     scenario: str,
@@ -381,14 +398,7 @@ def fit_veto_head(
             "fit_veto_head: the policy has no veto head; build or load it with "
             "policy_kwargs={'veto_head': {}} (python -m sb3_mafcoa veto does)"
         )
-    config = scenario_config(scenario)
-    n_agents = policy.observation_space["team_obs"].shape[0]
-    if config.n_agents != n_agents:
-        raise ValueError(
-            f"fit_veto_head: scenario {scenario!r} has {config.n_agents} agents, "
-            f"the policy was trained for {n_agents}"
-        )
-    safety_mask_for_env(policy.veto_head["labels"], config, "veto_head.labels")
+    config = _env_config(policy, scenario, "fit_veto_head")
     counts = {"episodes": episodes, "round_episodes": round_episodes, "epochs": epochs}
     for name, value in counts.items():
         if value < 1:
@@ -485,14 +495,7 @@ def add_contact_part(
         raise ValueError("add_contact_part: the policy's veto head is not fitted; fit it first")
     if policy.veto_net.contact is not None:
         raise ValueError("add_contact_part: the policy's veto head has a contact part already")
-    config = scenario_config(scenario)
-    n_agents = policy.observation_space["team_obs"].shape[0]
-    if config.n_agents != n_agents:
-        raise ValueError(
-            f"add_contact_part: scenario {scenario!r} has {config.n_agents} agents, "
-            f"the policy was trained for {n_agents}"
-        )
-    safety_mask_for_env(policy.veto_head["labels"], config, "veto_head.labels")
+    config = _env_config(policy, scenario, "add_contact_part")
     contact = ContactNet().to(policy.device)
     report = fit_contact(contact, config, fit, log)
     policy.veto_net.contact = contact

@@ -80,6 +80,17 @@ def rows_of(model, n_obstacles: int, seed: int, episodes: int):
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
+def train_and_test(rows_fn, model, train_episodes: int, test_episodes: int) -> tuple[dict, dict]:
+    """``rows_fn``'s rows to fit on (``train_episodes`` at each of 24 and 12 obstacles from seed 60000) and to score
+    on (``test_episodes`` at 12 from seed 61000); also P29's ``or_probe.py``."""
+    parts = [
+        rows_fn(model, k, 60000 + i * train_episodes, train_episodes)
+        for i, k in enumerate((24, 12))
+    ]
+    train = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    return train, rows_fn(model, 12, 61000, test_episodes)
+
+
 def fit_regressor(
     member: nn.Module, x: np.ndarray, y: np.ndarray, epochs: int, sets: bool
 ) -> nn.Module:
@@ -129,12 +140,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     model = load_with_veto_head(args.model, {"inputs": "features+obstacles"})
-    parts = [
-        rows_of(model, k, 60000 + i * args.train_episodes, args.train_episodes)
-        for i, k in enumerate((24, 12))
-    ]
-    train = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    test = rows_of(model, 12, 61000, args.test_episodes)
+    train, test = train_and_test(rows_of, model, args.train_episodes, args.test_episodes)
     x, xt = train["x"], torch.as_tensor(test["x"])
     n_obstacles = model.observation_space["obstacles"].shape[0]
     context = x.shape[1] - 4 - n_obstacles * 7

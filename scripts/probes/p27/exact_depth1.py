@@ -34,13 +34,22 @@ def with_exact_depth1(model: PPO) -> PPO:
     policy = model.policy
     if policy.veto_net.depths != 1:
         raise ValueError("--model needs a removal head (depths: false)")
-    n_agents = policy.observation_space["team_obs"].shape[0]
     one_step = {**policy.veto_head["labels"], "teammates": "none", "lookahead": 1}
+    return with_depth1_check(
+        model, lambda prepared, n_agents: safe_actions(prepared, n_agents, **one_step)
+    )
+
+
+def with_depth1_check(model: PPO, kept) -> PPO:
+    """``model``'s head flags inside the actions ``kept(prepared, n_agents)`` keeps, then its teammate part; also
+    P29's ``token_depth1.py`` with a learned check."""
+    policy = model.policy
+    n_agents = policy.observation_space["team_obs"].shape[0]
     threshold = policy.veto_head["threshold"]
 
     def acting_keep(self, obs, features, mask_keep=None, use_head=True):
         prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
-        clear = safe_actions(prepared, n_agents, **one_step)
+        clear = kept(prepared, n_agents)
         prob = self.veto_net.probabilities(self.veto_inputs(obs, features))
         keep = narrow(clear, prob[..., :N_ACTIONS] <= threshold)
         if self.veto_net.parts == 1:

@@ -51,7 +51,7 @@ from sb3_mafcoa.safety import safe_actions
 from sb3_mafcoa.veto_net import OBSTACLE_COLUMNS, OWN_COLUMNS, SetHead, VetoNet, _mlp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p27"))
-from clearance_probe import score  # noqa: E402
+from clearance_probe import score, train_and_test  # noqa: E402
 
 
 class OrHead(SetHead):
@@ -164,12 +164,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     model = load_with_veto_head(args.model, {"inputs": "features+obstacles"})
-    parts = [
-        rows_of(model, k, 60000 + i * args.train_episodes, args.train_episodes)
-        for i, k in enumerate((24, 12))
-    ]
-    train = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    test = rows_of(model, 12, 61000, args.test_episodes)
+    train, test = train_and_test(rows_of, model, args.train_episodes, args.test_episodes)
     x, xt = train["x"], torch.as_tensor(test["x"])
     n_obstacles = model.observation_space["obstacles"].shape[0]
     context = x.shape[1] - OWN_COLUMNS - n_obstacles * OBSTACLE_COLUMNS

@@ -32,7 +32,6 @@ import math
 import sys
 import time
 from pathlib import Path
-from types import MethodType
 
 import torch
 from stable_baselines3 import PPO
@@ -46,9 +45,10 @@ from sb3_mafcoa.evaluation import run_episodes_batched
 from sb3_mafcoa.model_io import load_with_veto_head
 from sb3_mafcoa.obs_utils import agent_index, own_rows
 from sb3_mafcoa.safety import safe_depths
-from sb3_mafcoa.veto_net import narrow
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p27"))
+from exact_depth1 import with_depth1_check  # noqa: E402
 from masked_eval import set_row  # noqa: E402
 
 INPUTS = 10  # own position (2), own velocity (2), the obstacle's six columns
@@ -197,26 +197,6 @@ def score_rows(check: TokenCheck, model_path: str, episodes: int) -> dict:
     }
 
 
-def with_learned_depth1(model: PPO, check: TokenCheck) -> PPO:
-    """``model``'s head flags inside the actions ``check`` keeps (the exact rule's place in
-    ``exact_depth1.py``)."""
-    policy = model.policy
-    n_agents = policy.observation_space["team_obs"].shape[0]
-    threshold = policy.veto_head["threshold"]
-
-    def acting_keep(self, obs, features, mask_keep=None, use_head=True):
-        prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
-        clear = check.kept(prepared, n_agents)
-        prob = self.veto_net.probabilities(self.veto_inputs(obs, features))
-        keep = narrow(clear, prob[..., :N_ACTIONS] <= threshold)
-        if self.veto_net.parts == 1:
-            return keep
-        return narrow(keep, prob[..., N_ACTIONS:] <= threshold)
-
-    policy.acting_keep = MethodType(acting_keep, policy)
-    return model
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--agents", type=int, choices=(3, 6), default=3)
@@ -254,7 +234,7 @@ def main() -> None:
         )
     default = {3: "mafcoa-veto_obstacles-3", 6: "mafcoa-veto2_obstacles-6"}[args.agents]
     path = args.model or f"sb3_mafcoa/checkpoints/{default}.zip"
-    model = with_learned_depth1(PPO.load(path, device="cpu"), check)
+    model = with_depth1_check(PPO.load(path, device="cpu"), check.kept)
     for first in args.seeds:
         emit({"stage": "loop", **set_row(model, first, args.episodes, model=path)})
 
