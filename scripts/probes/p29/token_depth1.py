@@ -11,6 +11,9 @@ moves', an obstacle of the env's radius and speed ranges at a surface distance u
 range) or, for half of them, in [0, 0.25], the band where depth-1 collisions lie, in a uniform direction, kept where it
 lies inside the arena), labels them with the exact 1-step rule (``safety.safe_depths`` on that one obstacle), and
 fits a 128-128-128 MLP (standardised inputs, plain cross-entropy, Adam with a cosine decay 1e-3 -> 1e-5) to them.
+This is ``sb3_mafcoa.contact.fit_contact`` (``synthetic_rows``, ``ContactNet``); the probe was first run with its own
+copy of those, written before the package had them, and that copy's fitted check equals the package's bit for bit
+(checked against ``mafcoa-veto-contact_obstacles-3``'s part), so the copy was dropped.
 
 ``score``: on the plain student's rows at 12 obstacles (seed 61000, ``--test-episodes``), the OR over the sensed
 obstacles of the net's flags against the exact 1-step rule, as ``or_probe.py`` scores (recall, kept flagged, rows
@@ -28,22 +31,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
-import time
 from pathlib import Path
 
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.preprocessing import preprocess_obs
-from torch import nn
 
 from envs.formation.config import FormationConfig
-from envs.formation.formation import ACTION_DIRECTIONS, DT, N_ACTIONS
 from envs.scenarios import make_env
+from sb3_mafcoa.contact import ContactFit, ContactNet, contact_tokens, fit_contact
 from sb3_mafcoa.evaluation import run_episodes_batched
 from sb3_mafcoa.model_io import load_with_veto_head
-from sb3_mafcoa.obs_utils import agent_index, own_rows
 from sb3_mafcoa.safety import safe_depths
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
@@ -51,119 +50,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p27"))
 from exact_depth1 import with_depth1_check  # noqa: E402
 from masked_eval import set_row  # noqa: E402
 
-INPUTS = 10  # own position (2), own velocity (2), the obstacle's six columns
+
+def kept(check: ContactNet, prepared: dict, n_agents: int) -> torch.Tensor:
+    """The actions no sensed obstacle's logits flag ``(B, 5)``, none where it flags all five: the wiring the figures
+    of this probe were measured with (``ContactNet.keep``, the package's, keeps all five there instead)."""
+    tokens, real = contact_tokens(prepared, n_agents)
+    return ~((check(tokens) > 0) & real[..., None]).any(dim=1)
 
 
-def synthetic_rows(samples: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """``samples`` single-obstacle rows ``(S, 10)`` and their exact 1-step removals ``(S, 5)``."""
-    config = FormationConfig()
-    lim = 1.0 - config.agent_radius
-    out_x, out_y, have = [], [], 0
-    while have < samples:
-        n = samples
-        pos = (torch.rand(n, 2, generator=generator) * 2 - 1) * lim
-        moves = torch.as_tensor(ACTION_DIRECTIONS, dtype=torch.float32) * config.step_size / DT
-        vel = moves[torch.randint(0, N_ACTIONS, (n,), generator=generator)]
-        r_lo, r_hi = config.obstacle_radius
-        radius = r_lo + (r_hi - r_lo) * torch.rand(n, generator=generator)
-        s_lo, s_hi = config.obstacle_speed
-        speed = (s_lo + (s_hi - s_lo) * torch.rand(n, generator=generator)) / DT
-        heading = torch.rand(n, generator=generator) * 2 * math.pi
-        u = torch.stack([speed * torch.cos(heading), speed * torch.sin(heading)], dim=-1)
-        band = torch.where(torch.rand(n, generator=generator) < 0.5, 0.25, config.sensing_range)
-        surface = torch.rand(n, generator=generator) * band
-        angle = torch.rand(n, generator=generator) * 2 * math.pi
-        centre = surface + radius + config.agent_radius
-        rel = torch.stack([centre * torch.cos(angle), centre * torch.sin(angle)], dim=-1)
-        inside = ((pos + rel).abs() <= (1.0 - radius)[:, None]).all(dim=-1)
-        token = torch.cat([rel, u - vel, radius[:, None], surface[:, None]], dim=-1)
-        x = torch.cat([pos, vel, token], dim=-1)[inside]
-        out_x.append(x)
-        out_y.append(~depth1_exact(x))
-        have += len(x)
-    return torch.cat(out_x)[:samples], torch.cat(out_y)[:samples]
-
-
-def depth1_exact(x: torch.Tensor) -> torch.Tensor:
-    """The exact 1-step rule's kept actions for single-obstacle rows ``(S, 10)``."""
-    n = len(x)
-    obs = {
-        "team_obs": torch.cat([x[:, 0:4], torch.zeros(n, 4)], dim=-1)[:, None],
-        "agent_index": torch.ones(n, 1),
-        "obstacles": x[:, None, 4:10],
-        "obstacle_mask": torch.ones(n, 1),
-    }
-    return safe_depths(obs, 1, lookahead=1)[:, 0]
-
-
-def tokens_of(prepared: dict, n_agents: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Each row's sensed obstacles as single-obstacle rows ``(B, M, 10)`` and which are real."""
-    own = own_rows(prepared["team_obs"], agent_index(prepared["agent_index"], n_agents))[:, 0:4]
-    rows = prepared["obstacles"]
-    real = prepared["obstacle_mask"].reshape(rows.shape[:2]) > 0.5
-    return torch.cat([own[:, None].expand(-1, rows.shape[1], -1), rows], dim=-1), real
-
-
-class TokenCheck(nn.Module):
-    """The learned check: per-obstacle logits of "this move hits this obstacle next step"."""
-
-    def __init__(self, width: int = 128) -> None:
-        super().__init__()
-        self.register_buffer("mean", torch.zeros(INPUTS))
-        self.register_buffer("std", torch.ones(INPUTS))
-        self.net = nn.Sequential(
-            nn.Linear(INPUTS, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU(),
-            nn.Linear(width, width), nn.ReLU(), nn.Linear(width, N_ACTIONS),
-        )  # fmt: skip
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net((x - self.mean) / self.std)
-
-    def kept(self, prepared: dict, n_agents: int) -> torch.Tensor:
-        """The actions it keeps ``(B, 5)``: those no sensed obstacle's logits flag."""
-        tokens, real = tokens_of(prepared, n_agents)
-        flags = (self(tokens) > 0) & real[..., None]
-        return ~flags.any(dim=1)
-
-
-def fit_check(samples: int, epochs: int, seed: int) -> tuple[TokenCheck, dict]:
-    generator = torch.Generator().manual_seed(seed)
-    torch.manual_seed(seed)
-    t0 = time.perf_counter()
-    x, y = synthetic_rows(samples, generator)
-    check = TokenCheck()
-    check.mean.copy_(x.mean(0))
-    check.std.copy_(x.std(0) + 1e-6)
-    y = y.float()
-    loss_fn = nn.BCEWithLogitsLoss()
-    opt = torch.optim.Adam(check.parameters(), lr=1e-3)
-    batch = 8192
-    steps = epochs * (len(x) // batch)
-    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps, eta_min=1e-5)
-    for _ in range(epochs):
-        order = torch.randperm(len(x), generator=generator)
-        for idx in order[: len(x) // batch * batch].reshape(-1, batch):
-            opt.zero_grad()
-            loss = loss_fn(check(x[idx]), y[idx])
-            loss.backward()
-            opt.step()
-            schedule.step()
-    check.eval()
-    with torch.no_grad():
-        hx, hy = synthetic_rows(200_000, torch.Generator().manual_seed(seed + 1))
-        flags = check(hx) > 0
-    report = {
-        "samples": samples,
-        "removed_share": round(float(y.mean()), 5),
-        "epochs": epochs,
-        "held_out_wrong_bits": int((flags != hy).sum()),
-        "held_out_bits": int(hy.numel()),
-        "fit_s": round(time.perf_counter() - t0),
-    }
-    return check, report
-
-
-def score_rows(check: TokenCheck, model_path: str, episodes: int) -> dict:
+def score_rows(check: ContactNet, model_path: str, episodes: int) -> dict:
     """The check's OR against the exact 1-step rule on the plain student's rows at 12 obstacles
     (seed 61000), on the rows where the rule keeps some action."""
     model = load_with_veto_head(model_path, {})
@@ -178,7 +73,7 @@ def score_rows(check: TokenCheck, model_path: str, episodes: int) -> dict:
             prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
             with torch.no_grad():
                 exact.append(safe_depths(prepared, n_agents, lookahead=1)[:, 0])
-                learned.append(check.kept(prepared, n_agents))
+                learned.append(kept(check, prepared, n_agents))
             return model.predict(observation, deterministic=deterministic)
 
     run_episodes_batched(
@@ -219,7 +114,8 @@ def main() -> None:
         if args.out:
             Path(args.out).write_text("".join(json.dumps(x) + "\n" for x in lines))
 
-    check, report = fit_check(args.samples, args.epochs, args.seed)
+    check = ContactNet()
+    report = fit_contact(check, FormationConfig(), ContactFit(args.samples, args.epochs, args.seed))
     emit({"stage": "fit", **report})
     if args.save:
         torch.save(check.state_dict(), args.save)
@@ -234,7 +130,9 @@ def main() -> None:
         )
     default = {3: "mafcoa-veto_obstacles-3", 6: "mafcoa-veto2_obstacles-6"}[args.agents]
     path = args.model or f"sb3_mafcoa/checkpoints/{default}.zip"
-    model = with_depth1_check(PPO.load(path, device="cpu"), check.kept)
+    model = with_depth1_check(
+        PPO.load(path, device="cpu"), lambda prepared, n_agents: kept(check, prepared, n_agents)
+    )
     for first in args.seeds:
         emit({"stage": "loop", **set_row(model, first, args.episodes, model=path)})
 
