@@ -56,7 +56,7 @@ from envs.scenarios import make_env
 from sb3_mafcoa.contact import CONTACT_INPUTS, contact_tokens
 from sb3_mafcoa.evaluation import run_episodes_batched
 from sb3_mafcoa.model_io import load_with_veto_head
-from sb3_mafcoa.safety import deepest_safe, safe_depths
+from sb3_mafcoa.safety import _advance, deepest_safe, safe_depths  # the env's obstacle step
 from sb3_mafcoa.veto_net import narrow
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
@@ -65,15 +65,6 @@ from masked_eval import set_row  # noqa: E402
 LOOKAHEAD = 6
 #: the shipped contact checkpoint per team size, whose obstacle flags the loop replaces or joins
 SHIPPED = {3: "mafcoa-veto-contact_obstacles-3", 6: "mafcoa-veto2-contact_obstacles-6"}
-
-
-def _advance(pos: Tensor, vel: Tensor, radius: Tensor) -> tuple[Tensor, Tensor]:
-    """One step of the env's obstacle motion with its wall bounce (``FormationEnv._move_obstacles``)."""
-    p = pos + vel
-    lim = (1.0 - radius)[..., None]
-    over, under = p > lim, p < -lim
-    p = torch.where(over, 2 * lim - p, torch.where(under, -2 * lim - p, p))
-    return p, torch.where(over | under, -vel, vel)
 
 
 def draw(
