@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 import torch
 import yaml
@@ -50,6 +52,36 @@ def set_row(model, first: int, episodes: int, n_obstacles: int = 12, /, **fields
         **{k: round(v, 4) for k, v in breakdown(results).items()},
         "wall_s": round(time.perf_counter() - t0, 1),
     }
+
+
+def flag_scores(removed: torch.Tensor, flags: torch.Tensor) -> dict:
+    """How learned flags ``(B, 5)`` match a rule's removals ``(B, 5)`` on the rows where the rule keeps some action
+    (P29's and P30's probes): the rows, the share removed, the shares of removals and of kept actions flagged, the
+    rows where all five are flagged and where some removal is missed."""
+    some_kept = (~removed).any(-1)
+    removed, flags = removed[some_kept], flags[some_kept]
+    return {
+        "test_rows": int(len(removed)),
+        "removed_share": round(float(removed.float().mean()), 5),
+        "removed_flagged": round(float(flags[removed].float().mean()), 5),
+        "kept_flagged": round(float(flags[~removed].float().mean()), 5),
+        "rows_all_flagged": int(flags.all(-1).sum()),
+        "rows_a_removal_missed": int((flags < removed).any(-1).sum()),
+    }
+
+
+def jsonl_emitter(out: str | None) -> Callable[[dict], None]:
+    """A function that prints each JSON row it is given and, with ``out``, rewrites that file with every row so far
+    (one per line), so an interrupted probe keeps the rows it has (P29's and P30's probes)."""
+    lines: list[dict] = []
+
+    def emit(line: dict) -> None:
+        lines.append(line)
+        print(json.dumps(line), flush=True)
+        if out:
+            Path(out).write_text("".join(json.dumps(x) + "\n" for x in lines))
+
+    return emit
 
 
 def probe_parser(seed: int, episodes: int) -> argparse.ArgumentParser:

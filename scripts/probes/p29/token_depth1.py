@@ -30,7 +30,6 @@ wires it in by hand; it is not a shipped model.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -48,7 +47,7 @@ from sb3_mafcoa.safety import safe_depths
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p27"))
 from exact_depth1 import with_depth1_check  # noqa: E402
-from masked_eval import set_row  # noqa: E402
+from masked_eval import flag_scores, jsonl_emitter, set_row  # noqa: E402
 
 
 def kept(check: ContactNet, prepared: dict, n_agents: int) -> torch.Tensor:
@@ -79,17 +78,7 @@ def score_rows(check: ContactNet, model_path: str, episodes: int) -> dict:
     run_episodes_batched(
         lambda: make_env(f"obstacles-{n_agents}", n_obstacles=12), Spy(), 61000, episodes
     )
-    removed, flags = ~torch.cat(exact), ~torch.cat(learned)
-    some_kept = (~removed).any(-1)
-    removed, flags = removed[some_kept], flags[some_kept]
-    return {
-        "test_rows": int(len(removed)),
-        "removed_share": round(float(removed.float().mean()), 5),
-        "removed_flagged": round(float(flags[removed].float().mean()), 5),
-        "kept_flagged": round(float(flags[~removed].float().mean()), 5),
-        "rows_all_flagged": int(flags.all(-1).sum()),
-        "rows_a_removal_missed": int((flags < removed).any(-1).sum()),
-    }
+    return flag_scores(~torch.cat(exact), ~torch.cat(learned))
 
 
 def main() -> None:
@@ -106,13 +95,7 @@ def main() -> None:
     ap.add_argument("--out", help="JSON lines file to write (also printed)")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    lines = []
-
-    def emit(line: dict) -> None:
-        lines.append(line)
-        print(json.dumps(line), flush=True)
-        if args.out:
-            Path(args.out).write_text("".join(json.dumps(x) + "\n" for x in lines))
+    emit = jsonl_emitter(args.out)
 
     check = ContactNet()
     report = fit_contact(check, FormationConfig(), ContactFit(args.samples, args.epochs, args.seed))

@@ -37,7 +37,6 @@ wires the net in by hand; it is not a shipped model.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -60,7 +59,7 @@ from sb3_mafcoa.safety import _advance, deepest_safe, safe_depths  # the env's o
 from sb3_mafcoa.veto_net import narrow
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
-from masked_eval import set_row  # noqa: E402
+from masked_eval import flag_scores, jsonl_emitter, set_row  # noqa: E402
 
 LOOKAHEAD = 6
 #: the shipped contact checkpoint per team size, whose obstacle flags the loop replaces or joins
@@ -153,9 +152,10 @@ def labels_of(depths: Tensor) -> Tensor:
     return torch.cat([~depths.reshape(len(depths), -1), ~deepest_safe(depths)], -1).float()
 
 
-def deep_rows(y: Tensor) -> Tensor:
-    """Rows of :func:`labels_of` targets with a removal that the 1-step rule does not make."""
-    return ((y[:, -N_ACTIONS:] > 0.5) & (y[:, :N_ACTIONS] < 0.5)).any(-1).sum()
+def deep_bits(y: Tensor) -> Tensor:
+    """``(S, 5)``: the removal bits of :func:`labels_of` targets that the 1-step rule does not make (removed by the
+    rule, safe at depth 1)."""
+    return (y[:, -N_ACTIONS:] > 0.5) & (y[:, :N_ACTIONS] < 0.5)
 
 
 def symmetric_copies(tokens: Tensor, real: Tensor, y: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -281,7 +281,9 @@ def fit(
     log,
 ) -> None:
     """Adam with a cosine decay 1e-3 -> 1e-5, binary cross-entropy with the removal bits that the 1-step rule does
-    not make (the deep removals) weighted ``deep_weight``."""
+    not make (the deep removals) weighted ``deep_weight``. ``seed`` redraws the ``nn.Linear`` layers and the minibatch
+    order; an attention layer's input projection (not an ``nn.Linear``) keeps the weights it was built with, drawn from
+    the process's default torch seed, so a fresh process still gives the same fit."""
     sensed = tokens[real]
     net.mean.copy_(sensed.mean(0))
     net.std.copy_(sensed.std(0) + 1e-6)
@@ -299,8 +301,7 @@ def fit(
         for idx in order[: len(order) // 4096 * 4096].reshape(-1, 4096):
             target = y[idx]
             weight = torch.ones_like(target)
-            deep = (target[:, -N_ACTIONS:] > 0.5) & (target[:, :N_ACTIONS] < 0.5)
-            weight[:, -N_ACTIONS:] += (deep_weight - 1) * deep
+            weight[:, -N_ACTIONS:] += (deep_weight - 1) * deep_bits(target)
             loss = nn.functional.binary_cross_entropy_with_logits(
                 net(tokens[idx], real[idx]), target, weight
             )
@@ -341,19 +342,15 @@ def test_rows(model_path: str, episodes: int) -> tuple[Tensor, Tensor, Tensor]:
 
 
 def score(flags: Tensor, depths: Tensor) -> dict:
+    """:func:`masked_eval.flag_scores` against the rule's removals, and the share of the deep removals (removed by
+    the rule, safe at depth 1) flagged, on the same rows."""
     removed = ~deepest_safe(depths)
-    deep = removed & depths[:, 0]  # removed by the rule, safe at depth 1
     some_kept = (~removed).any(-1)
-    removed, flags, deep = removed[some_kept], flags[some_kept], deep[some_kept]
+    deep = (removed & depths[:, 0])[some_kept]
     return {
-        "test_rows": int(len(removed)),
-        "removed_share": round(float(removed.float().mean()), 5),
-        "removed_flagged": round(float(flags[removed].float().mean()), 5),
-        "kept_flagged": round(float(flags[~removed].float().mean()), 5),
-        "rows_all_flagged": int(flags.all(-1).sum()),
-        "rows_a_removal_missed": int((flags < removed).any(-1).sum()),
+        **flag_scores(removed, flags),
         "deep_bits": int(deep.sum()),
-        "deep_flagged": round(float(flags[deep].float().mean()), 5),
+        "deep_flagged": round(float(flags[some_kept][deep].float().mean()), 5),
     }
 
 
@@ -417,13 +414,7 @@ def main() -> None:
     ap.add_argument("--out", help="JSON lines file to write (also printed)")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    lines: list[dict] = []
-
-    def emit(line: dict) -> None:
-        lines.append(line)
-        print(json.dumps(line), flush=True)
-        if args.out:
-            Path(args.out).write_text("".join(json.dumps(x) + "\n" for x in lines))
+    emit = jsonl_emitter(args.out)
 
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
@@ -444,7 +435,7 @@ def main() -> None:
                 torch.save((tokens, real, y), args.rows)
         made = time.perf_counter() - t0
         if args.augment_deep:
-            deep = ((y[:, -N_ACTIONS:] > 0.5) & (y[:, :N_ACTIONS] < 0.5)).any(-1)
+            deep = deep_bits(y).any(-1)
             extra = symmetric_copies(tokens[deep], real[deep], y[deep])
             tokens, real, y = (torch.cat([a, b]) for a, b in zip((tokens, real, y), extra))
             log(f"deep rows' symmetric copies: {len(extra[0]):,} rows added")
@@ -453,7 +444,7 @@ def main() -> None:
             {
                 "stage": "fit",
                 "rows": len(tokens),
-                "deep_rows": int(deep_rows(y)),
+                "deep_rows": int(deep_bits(y).any(-1).sum()),
                 "label_bits_set": round(float(y[:, -5:].mean()), 5),
                 "rows_s": round(made),
                 "fit_s": round(time.perf_counter() - t0 - made),
