@@ -691,6 +691,94 @@ def build_parser() -> argparse.ArgumentParser:
     _add_contact_arguments(p)
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.set_defaults(func=cmd_contact)
+
+    from sb3_mafcoa.scene import DEFAULT_SCENE_FIT as SCENE
+
+    p = sub.add_parser(
+        "scene",
+        help="copy a checkpoint whose veto head has a contact part with a learned scene part "
+        "added (sb3_mafcoa.scene): a set network over the sensed obstacles, fitted on synthetic "
+        "scenes to the head's obstacle rule, that narrows the contact part's kept actions",
+    )
+    p.add_argument(
+        "model",
+        help="checkpoint zip whose veto head has a contact part (python -m sb3_mafcoa contact)",
+    )
+    p.add_argument(
+        "--out", help="zip to write (every other weight unchanged), and a .json beside it"
+    )
+    p.add_argument(
+        "--ship",
+        metavar="NAME",
+        help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
+        "(MODEL must be a shipped checkpoint)",
+    )
+    p.add_argument(
+        "--scenario", help="the env the scenes follow (default: obstacles-N for the model's N)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="the scenes' draws, weights, batch order")
+    p.add_argument(
+        "--scene-from",
+        metavar="ZIP",
+        help="instead of a fit: copy the fitted scene part of ZIP (a checkpoint of any team size "
+        "whose head follows the same obstacle rule; the part reads one agent's own observation)",
+    )
+    p.add_argument(
+        "--scene-samples",
+        type=int,
+        default=SCENE.samples,
+        help=f"rows kept from the drawn scenes (default {SCENE.samples:,})",
+    )
+    p.add_argument(
+        "--scene-counts",
+        type=int,
+        nargs="+",
+        default=list(SCENE.counts),
+        help=f"obstacles per scene, cycled (default {' '.join(map(str, SCENE.counts))})",
+    )
+    p.add_argument(
+        "--scene-near",
+        type=float,
+        default=SCENE.near,
+        help=f"share of the rows with the agent beside an obstacle (default {SCENE.near})",
+    )
+    p.add_argument(
+        "--scene-drop",
+        type=float,
+        default=SCENE.drop,
+        help=f"share of the all-safe rows left out (default {SCENE.drop})",
+    )
+    p.add_argument(
+        "--deep-weight",
+        type=float,
+        default=SCENE.deep_weight,
+        help=f"loss weight of the deep removal bits (default {SCENE.deep_weight})",
+    )
+    p.add_argument(
+        "--no-copies",
+        action="store_true",
+        help="leave out the deep rows' symmetric copies",
+    )
+    p.add_argument(
+        "--scene-width",
+        type=int,
+        default=SCENE.width,
+        help=f"the net's per-obstacle code width (default {SCENE.width})",
+    )
+    p.add_argument(
+        "--scene-attention",
+        type=int,
+        default=SCENE.attention,
+        help=f"the net's self-attention layers before the pooling (default {SCENE.attention})",
+    )
+    p.add_argument(
+        "--scene-epochs",
+        type=int,
+        default=SCENE.epochs,
+        help=f"passes over the rows (default {SCENE.epochs})",
+    )
+    p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
+    p.set_defaults(func=cmd_scene)
     return parser
 
 
@@ -710,6 +798,88 @@ def _add_contact_arguments(p: argparse.ArgumentParser) -> None:
         default=DEFAULT_CONTACT_FIT.epochs,
         help=f"passes over them (default {DEFAULT_CONTACT_FIT.epochs})",
     )
+
+
+def _scene_fit(args: argparse.Namespace) -> Any:
+    from sb3_mafcoa.scene import SceneFit
+
+    try:
+        return SceneFit(
+            samples=args.scene_samples,
+            counts=tuple(args.scene_counts),
+            near=args.scene_near,
+            drop=args.scene_drop,
+            deep_weight=args.deep_weight,
+            copies=not args.no_copies,
+            width=args.scene_width,
+            attention=args.scene_attention,
+            epochs=args.scene_epochs,
+            seed=args.seed,
+        )
+    except ValueError as exc:
+        raise ConfigError(f"scene: {exc}") from exc
+
+
+def _recorded_fit(checkpoint: str) -> dict[str, Any]:
+    """The command and scene-part fit figures recorded for ``checkpoint``: its manifest entry's
+    when it is shipped, else those of the .json that ``scene --out`` wrote beside it (``None``
+    where neither holds them)."""
+    from sb3_mafcoa.ship import shipped_entry
+
+    record = shipped_entry(checkpoint)
+    beside = Path(checkpoint).with_suffix(".json")
+    if record is None and beside.is_file():
+        record = json.loads(beside.read_text())
+    record = record or {}
+    return {"source_command": record.get("command"), "source_fit": record.get("scene_fit")}
+
+
+def cmd_scene(args: argparse.Namespace) -> int:
+    from envs.scenarios import make_env
+    from sb3_mafcoa.model_io import load_model
+    from sb3_mafcoa.scene import DEFAULT_SCENE_FIT
+    from sb3_mafcoa.ship import portable
+    from sb3_mafcoa.veto import _env_config, add_scene_part, copy_scene_part
+
+    if (args.out is None) == (args.ship is None):
+        raise ConfigError("scene: give exactly one of --out and --ship")
+    if args.ship:  # before the fit: a wrong source or name fails at once
+        from sb3_mafcoa.ship import shipped_source
+
+        shipped_source(args.model, args.ship)
+    fit = _scene_fit(args)
+    if args.scene_from and fit != DEFAULT_SCENE_FIT:
+        raise ConfigError(
+            "scene: --scene-from copies a fitted scene part; leave out the fit's flags "
+            "(--seed, --scene-*, --deep-weight, --no-copies)"
+        )
+    env = make_env(args.scenario) if args.scenario else None
+    model = load_model(
+        args.model, env.observation_space(env.possible_agents[0]) if env is not None else None
+    )
+    n_agents = model.observation_space["team_obs"].shape[0]
+    scenario = args.scenario or f"obstacles-{n_agents}"
+    where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
+    if args.scene_from:
+        _env_config(model.policy, scenario, "scene")  # the model is for this env
+        copy_scene_part(model, load_model(args.scene_from))
+        source = portable(args.scene_from)
+        report = {"copied_from": source, **_recorded_fit(args.scene_from)}
+        command = (
+            f"python -m sb3_mafcoa scene {portable(args.model)} --scenario {scenario} "
+            f"--scene-from {source} {where}"
+        )
+        return _ship_or_write(args, model, command, report, ("scene_fit",) * 2, "scene part")
+    report = add_scene_part(model, scenario, fit)
+    command = (
+        f"python -m sb3_mafcoa scene {portable(args.model)} --scenario {scenario} "
+        f"--scene-samples {fit.samples} --scene-counts {' '.join(map(str, fit.counts))} "
+        f"--scene-near {fit.near} --scene-drop {fit.drop} --deep-weight {fit.deep_weight} "
+        f"{'--no-copies ' if not fit.copies else ''}--scene-width {fit.width} "
+        f"--scene-attention {fit.attention} --scene-epochs {fit.epochs} "
+        f"--seed {fit.seed} {where}"
+    )
+    return _ship_or_write(args, model, command, report, ("scene_fit",) * 2, "scene part")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

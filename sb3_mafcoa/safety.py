@@ -451,6 +451,11 @@ class SafetyMaskMixin(ActorCriticPolicy):
             if self.veto_head["encoder"] == "sets"
             else None,
             contact=self.veto_head["contact"],
+            scene_lookahead=self.veto_head["labels"]["lookahead"]
+            if self.veto_head["scene"]
+            else None,
+            scene_width=self.veto_head["scene_width"],
+            scene_attention=self.veto_head["scene_attention"],
         ).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -528,13 +533,18 @@ class SafetyMaskMixin(ActorCriticPolicy):
 
     def contact_keep(self, obs: PyTorchObs) -> Tensor | None:
         """The actions the veto head's contact part keeps ``(B, 5)``
-        (:class:`~sb3_mafcoa.contact.ContactNet`), or ``None`` where it has none."""
+        (:class:`~sb3_mafcoa.contact.ContactNet`), narrowed by its scene part's where it has one
+        (:class:`~sb3_mafcoa.scene.SceneNet`), or ``None`` where it has no contact part."""
         if self.veto_net is None or self.veto_net.contact is None:
             return None
         assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
         prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
         n_agents = self.observation_space["team_obs"].shape[0]
-        return self.veto_net.contact.keep(*contact_tokens(prepared, n_agents))
+        tokens, real = contact_tokens(prepared, n_agents)
+        keep = self.veto_net.contact.keep(tokens, real)
+        if self.veto_net.scene is not None:
+            keep = narrow(keep, self.veto_net.scene.keep(tokens, real))
+        return keep
 
     def safe_actions(self, obs: PyTorchObs) -> Tensor | None:
         """The actions the mask keeps ``(B, 5)`` (also with ``acts: false``), or ``None``

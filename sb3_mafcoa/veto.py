@@ -52,6 +52,7 @@ from sb3_mafcoa.safety import (
     safety_mask_for_env,
     teammate_clear,
 )
+from sb3_mafcoa.scene import DEFAULT_SCENE_FIT, SceneFit, SceneNet, fit_scene
 from sb3_mafcoa.veto_net import VetoNet
 
 FIRST_SEED = 50000
@@ -399,6 +400,12 @@ def fit_veto_head(
             "policy_kwargs={'veto_head': {}} (python -m sb3_mafcoa veto does)"
         )
     config = _env_config(policy, scenario, "fit_veto_head")
+    if policy.veto_net.scene is not None:
+        raise ValueError(
+            "fit_veto_head: a head with scene: true is fitted in two steps: fit it without the "
+            "scene part (contact: true), then add one (sb3_mafcoa.veto.add_scene_part, "
+            "python -m sb3_mafcoa scene)"
+        )
     counts = {"episodes": episodes, "round_episodes": round_episodes, "epochs": epochs}
     for name, value in counts.items():
         if value < 1:
@@ -502,3 +509,93 @@ def add_contact_part(
     policy.veto_head = {**policy.veto_head, "contact": True}
     model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
     return report
+
+
+def add_scene_part(
+    model: PPO,
+    scenario: str,
+    fit: SceneFit = DEFAULT_SCENE_FIT,
+    log: Callable[[str], None] | None = _say,
+) -> dict[str, Any]:
+    """Give ``model``'s fitted veto head, which has a contact part, a fitted scene part
+    (:mod:`sb3_mafcoa.scene`, fitted to the head's ``labels`` obstacle rule: its lookahead and
+    margin) and set ``scene: true`` in its settings and ``model.policy_kwargs`` (so its zip holds
+    it); the rest of the policy stays as it is. Returns the fit's figures.
+
+    :param model: a PPO whose policy holds a fitted veto head with a contact part and no scene
+        part.
+    :param scenario: the scenario whose env the scenes follow (its team size must be the
+        policy's: the scenes do not depend on it, the check is that the model is for this env).
+    :raises ValueError: no fitted head, no contact part, a scene part already, a team-size
+        mismatch.
+    """
+    policy = model.policy
+    _check_scene_target(policy, "add_scene_part")
+    config = _env_config(policy, scenario, "add_scene_part")
+    labels = policy.veto_head["labels"]
+    scene = SceneNet(labels["lookahead"], width=fit.width, attention=fit.attention)
+    report = fit_scene(scene.to(policy.device), config, fit, labels["margin"], log)
+    policy.veto_net.scene = scene
+    policy.veto_head = {
+        **policy.veto_head,
+        "scene": True,
+        "scene_width": fit.width,
+        "scene_attention": fit.attention,
+    }
+    model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
+    return report
+
+
+def copy_scene_part(model: PPO, source: PPO) -> None:
+    """Give ``model``'s fitted veto head, which has a contact part, a copy of ``source``'s fitted
+    scene part and set ``scene: true`` (as :func:`add_scene_part` does, without a fit). A scene
+    part reads one agent's own state and sensed obstacles only, so one fit serves every team
+    size; the two heads' obstacle rules (``labels`` lookahead and margin) must agree.
+
+    :raises ValueError: ``model`` cannot take a scene part (:func:`add_scene_part`'s checks),
+        ``source`` has no fitted one, or the rules differ.
+    """
+    policy, other = model.policy, source.policy
+    if (
+        not isinstance(other, SafetyMaskMixin)
+        or other.veto_net is None
+        or other.veto_net.scene is None
+    ):
+        raise ValueError("copy_scene_part: the source policy's veto head has no scene part")
+    if not bool(other.veto_net.scene.fitted):
+        raise ValueError("copy_scene_part: the source policy's scene part is not fitted")
+    _check_scene_target(policy, "copy_scene_part")
+    rule = ("lookahead", "margin")
+    mine = {k: policy.veto_head["labels"][k] for k in rule}
+    theirs = {k: other.veto_head["labels"][k] for k in rule}
+    if mine != theirs:
+        raise ValueError(
+            f"copy_scene_part: the source's scene part is fitted to the rule {theirs}, this "
+            f"head's labels are {mine}"
+        )
+    arch = {k: other.veto_head[k] for k in ("scene_width", "scene_attention")}
+    scene = SceneNet(
+        mine["lookahead"], width=arch["scene_width"], attention=arch["scene_attention"]
+    )
+    scene.load_state_dict(other.veto_net.scene.state_dict())
+    policy.veto_net.scene = scene.to(policy.device).eval()
+    policy.veto_head = {**policy.veto_head, "scene": True, **arch}
+    model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
+
+
+def _check_scene_target(policy: Any, caller: str) -> None:
+    """Raise unless ``policy`` holds a fitted veto head with a contact part and no scene part."""
+    if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
+        raise ValueError(
+            f"{caller}: the policy has no veto head; fit one first (python -m sb3_mafcoa "
+            "veto) and give it a contact part (python -m sb3_mafcoa contact)"
+        )
+    if not bool(policy.veto_net.fitted):
+        raise ValueError(f"{caller}: the policy's veto head is not fitted; fit it first")
+    if policy.veto_net.contact is None:
+        raise ValueError(
+            f"{caller}: the policy's veto head has no contact part, which the scene part "
+            "narrows; add one first (python -m sb3_mafcoa contact)"
+        )
+    if policy.veto_net.scene is not None:
+        raise ValueError(f"{caller}: the policy's veto head has a scene part already")

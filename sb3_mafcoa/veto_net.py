@@ -30,7 +30,10 @@ the other inputs (P27).
 With ``contact: true`` the head also holds a contact part (:class:`~sb3_mafcoa.contact.ContactNet`,
 fitted on synthetic single-obstacle rows to the exact 1-step rule, P29): the obstacle part's flags
 act only inside the actions it keeps, all of those where they would leave none; the teammate part
-narrows the choice after that.
+narrows the choice after that. With ``scene: true`` as well (P31), a scene part
+(:class:`~sb3_mafcoa.scene.SceneNet`, a set network over the sensed obstacles fitted on synthetic
+scenes to the labels' obstacle rule, all its depths) narrows the contact part's kept actions
+before the obstacle part's flags do.
 
 ``inputs`` says what it reads: ``features``, the agent's own actor features, and optionally
 (joined with ``+``, in this order) ``neighbours``, the states of the teammates it is linked to in
@@ -52,6 +55,7 @@ from torch import Tensor, nn
 from envs.formation.formation import N_ACTIONS
 from sb3_mafcoa.contact import ContactNet
 from sb3_mafcoa.obs_utils import agent_index, own_rows
+from sb3_mafcoa.scene import SCENE_ATTENTION, SCENE_WIDTH, SceneNet
 
 VETO_INPUTS = (
     "features",
@@ -81,6 +85,12 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     "encoder": "mlp",
     # a contact part (sb3_mafcoa.contact) whose kept actions bound the obstacle part's (P29)
     "contact": False,
+    # a scene part (sb3_mafcoa.scene), fitted on synthetic scenes to the labels' obstacle rule,
+    # that narrows the contact part's kept actions before the obstacle part does (P31)
+    "scene": False,
+    # the scene part's per-obstacle code width and self-attention layers (sb3_mafcoa.scene)
+    "scene_width": SCENE_WIDTH,
+    "scene_attention": SCENE_ATTENTION,
 }
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
 VETO_ENCODERS = ("mlp", "sets")
@@ -120,9 +130,23 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
     members = out["members"]
     if isinstance(members, bool) or not isinstance(members, int) or members < 1:
         raise ValueError(f"veto_head.members={members!r}: need an integer >= 1")
-    for key in ("depths", "contact"):
+    for key in ("depths", "contact", "scene"):
         if not isinstance(out[key], bool):
             raise ValueError(f"veto_head.{key}={out[key]!r}: must be true or false")
+    for key, least in (("scene_width", 4), ("scene_attention", 0)):
+        value = out[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise ValueError(f"veto_head.{key}={value!r}: need an integer >= {least}")
+    if out["scene_attention"] and out["scene_width"] % 4:
+        raise ValueError(
+            f"veto_head.scene_width={out['scene_width']}: self-attention (4 heads) needs a "
+            "multiple of 4"
+        )
+    if out["scene"] and not out["contact"]:
+        raise ValueError(
+            "veto_head.scene=true needs contact=true: the scene part narrows the contact part's "
+            "kept actions"
+        )
     if out["inputs"] not in VETO_INPUTS:
         raise ValueError(f"veto_head.inputs={out['inputs']!r}: choose one of {list(VETO_INPUTS)}")
     if out["encoder"] not in VETO_ENCODERS:
@@ -318,6 +342,11 @@ class VetoNet(nn.Module):
         at the end of the inputs (``encoder: sets``); ``None``: an MLP.
     :param contact: hold a contact part (:class:`~sb3_mafcoa.contact.ContactNet`, ``contact``),
         fitted apart from the members; ``False``: ``contact`` is ``None``.
+    :param scene_lookahead: hold a scene part (:class:`~sb3_mafcoa.scene.SceneNet`, ``scene``)
+        for a rule of this many steps, fitted apart from the members; ``None``: ``scene`` is
+        ``None``.
+    :param scene_width: the scene part's per-obstacle code width.
+    :param scene_attention: the scene part's self-attention layers.
     """
 
     def __init__(
@@ -329,6 +358,9 @@ class VetoNet(nn.Module):
         depths: int = 1,
         n_obstacles: int | None = None,
         contact: bool = False,
+        scene_lookahead: int | None = None,
+        scene_width: int = SCENE_WIDTH,
+        scene_attention: int = SCENE_ATTENTION,
     ) -> None:
         super().__init__()
         if parts not in (1, 2):
@@ -356,6 +388,11 @@ class VetoNet(nn.Module):
         self.more_members = nn.ModuleList(build() for _ in range(members - 1))
         # built last, so a head without one draws its members' initial weights as it always did
         self.contact = ContactNet() if contact else None
+        self.scene = (
+            None
+            if scene_lookahead is None
+            else SceneNet(scene_lookahead, width=scene_width, attention=scene_attention)
+        )
 
     @property
     def members(self) -> list[nn.Module]:

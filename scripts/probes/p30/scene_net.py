@@ -31,13 +31,17 @@ joined with them (``scene+head``, the union of both flags), inside the actions t
 head's teammate part; 300 episodes at 12 obstacles from each of ``--seeds``, with P18's failures by cause. This probe
 wires the net in by hand; it is not a shipped model.
 
+Since P31 the draw, the labels, the symmetric copies, the net and its fit are the package's
+(``sb3_mafcoa.scene``: ``draw_scenes``, ``scene_labels``, ``symmetric_copies``, ``SceneNet``, ``fit_scene_rows``),
+moved there unchanged (the rows and the fit are equal bit for bit); this probe keeps its scoring and its hand wiring.
+``--gate`` (P31) flags nothing where no obstacle is sensed, as the package's part does; P30's figures are without it.
+
     python scripts/probes/p30/scene_net.py --agents 6 --out docs/results/p30_scene_net_6.jsonl
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
@@ -47,15 +51,16 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.utils import obs_as_tensor
-from torch import Tensor, nn
+from torch import Tensor
 
 from envs.formation.config import FormationConfig
-from envs.formation.formation import ACTION_DIRECTIONS, DT, N_ACTIONS, OBSTACLE_SPAWN_BAND
+from envs.formation.formation import N_ACTIONS
 from envs.scenarios import make_env
-from sb3_mafcoa.contact import CONTACT_INPUTS, contact_tokens
+from sb3_mafcoa.contact import contact_tokens
 from sb3_mafcoa.evaluation import run_episodes_batched
 from sb3_mafcoa.model_io import load_with_veto_head
-from sb3_mafcoa.safety import _advance, deepest_safe, safe_depths  # the env's obstacle step
+from sb3_mafcoa.safety import deepest_safe, safe_depths
+from sb3_mafcoa.scene import SceneNet, deep_removals, fit_scene_rows, scene_rows, symmetric_copies
 from sb3_mafcoa.veto_net import narrow
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
@@ -66,254 +71,20 @@ LOOKAHEAD = 6
 SHIPPED = {3: "mafcoa-veto-contact_obstacles-3", 6: "mafcoa-veto2-contact_obstacles-6"}
 
 
-def draw(
-    config: FormationConfig, n: int, k: int, near: float, g: torch.Generator
-) -> tuple[dict, Tensor]:
-    """``n`` scenes of ``k`` obstacles (fewer rows: overlapping ones are dropped) as the policy's preprocessed
-    observation of one agent (``team_obs`` ``(S, 1, 4)``, ``agent_index``, ``obstacles``, ``obstacle_mask``) and
-    the rows' ``safe_depths`` ``(S, 6, 5)``."""
-
-    def u(*shape: int) -> Tensor:
-        return torch.rand(*shape, generator=g)
-
-    r_lo, r_hi = config.obstacle_radius
-    s_lo, s_hi = config.obstacle_speed
-    radius = r_lo + (r_hi - r_lo) * u(n, k)
-    side = torch.randint(0, 4, (n, k), generator=g)
-    along = (u(n, k) * 2 - 1) * (1 - radius)
-    depth = 1 - radius - u(n, k) * OBSTACLE_SPAWN_BAND
-    p = torch.where(
-        (side < 2)[..., None], torch.stack([along, depth], -1), torch.stack([depth, along], -1)
-    )
-    p = torch.where((side % 2 == 1)[..., None], -p, p)
-    aim = u(n, k, 2) - 0.5 - p
-    vel = (
-        aim
-        / torch.linalg.vector_norm(aim, dim=-1, keepdim=True)
-        * (s_lo + (s_hi - s_lo) * u(n, k))[..., None]
-    )
-    steps = torch.randint(0, config.max_steps, (n,), generator=g)
-    for s in range(config.max_steps):
-        moving = (s < steps)[:, None, None]
-        if not moving.any():
-            break
-        q, w = _advance(p, vel, radius)
-        p, vel = torch.where(moving, q, p), torch.where(moving, w, vel)
-
-    lim = 1.0 - config.agent_radius
-    pos = (u(n, 2) * 2 - 1) * lim
-    pick = torch.randint(0, k, (n,), generator=g)
-    rows = torch.arange(n)
-    heading = u(n) * 2 * math.pi
-    gap = radius[rows, pick] + config.agent_radius + u(n) * 0.3
-    beside = p[rows, pick] + gap[:, None] * torch.stack(
-        [torch.cos(heading), torch.sin(heading)], -1
-    )
-    pos = torch.where((u(n) < near)[:, None], beside.clamp(-lim, lim), pos)
-    moves = torch.as_tensor(ACTION_DIRECTIONS, dtype=torch.float32) * config.step_size / DT
-    own_vel = moves[torch.randint(0, N_ACTIONS, (n,), generator=g)]
-
-    rel = p - pos[:, None]
-    centre = torch.linalg.vector_norm(rel, dim=-1)
-    clear = (centre >= radius + config.agent_radius).all(-1)
-    sensed = centre - radius <= config.sensing_range
-    m = config.max_obstacles
-    key = torch.where(sensed, centre, torch.full_like(centre, math.inf))
-    closest = key.argsort(dim=1, stable=True)[:, :m]
-    count = sensed.sum(1).clamp(max=m)
-    slot = torch.arange(closest.shape[1])[None]
-    chosen = torch.gather(closest, 1, (count[:, None] - 1 - slot).clamp(min=0))  # farthest first
-    real = slot < count[:, None]
-    take = lambda t: torch.gather(t, 1, chosen)  # noqa: E731
-    rel_c = torch.gather(rel, 1, chosen[..., None].expand(-1, -1, 2))
-    rel_v = torch.gather(vel, 1, chosen[..., None].expand(-1, -1, 2)) / DT - own_vel[:, None]
-    rad_c = take(radius)
-    block = torch.cat(
-        [rel_c, rel_v, rad_c[..., None], (take(centre) - rad_c - config.agent_radius)[..., None]],
-        -1,
-    )
-    obstacles = torch.zeros(n, m, 6)
-    obstacles[:, : closest.shape[1]] = torch.where(real[..., None], block, 0.0)
-    mask = torch.zeros(n, m)
-    mask[:, : closest.shape[1]] = real.float()
-    prepared = {
-        "team_obs": torch.cat([pos, own_vel], -1)[:, None],
-        "agent_index": torch.ones(n, 1),
-        "obstacles": obstacles,
-        "obstacle_mask": mask,
-    }
-    prepared = {key_: value[clear] for key_, value in prepared.items()}
-    depths = safe_depths(prepared, 1, config.agent_radius, config.step_size, LOOKAHEAD)
-    return prepared, depths
+def load_net(path: str, width: int = 128, attention: int = 0, gate: bool = False) -> SceneNet:
+    """A saved scene net (``--save``; P30's nets predate the package's ``fitted`` buffer), in eval mode."""
+    net = SceneNet(LOOKAHEAD, width=width, attention=attention, gate=gate)
+    state = torch.load(path)
+    state.setdefault("fitted", torch.ones((), dtype=torch.bool))
+    net.load_state_dict(state)
+    return net.eval()
 
 
-def labels_of(depths: Tensor) -> Tensor:
-    """The 35 targets: "unsafe to depth k" per depth (30), then the rule's removals (5)."""
-    return torch.cat([~depths.reshape(len(depths), -1), ~deepest_safe(depths)], -1).float()
-
-
-def deep_bits(y: Tensor) -> Tensor:
-    """``(S, 5)``: the removal bits of :func:`labels_of` targets that the 1-step rule does not make (removed by the
-    rule, safe at depth 1)."""
-    return (y[:, -N_ACTIONS:] > 0.5) & (y[:, :N_ACTIONS] < 0.5)
-
-
-def symmetric_copies(tokens: Tensor, real: Tensor, y: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-    """The rows under the square's 7 symmetries other than the identity (x and y flips, the x-y swap): the
-    position and velocity pairs of ``contact_tokens`` mapped, the action columns of every depth and of the removals
-    permuted (actions: stay, -x, +x, -y, +y). The rule is equivariant under them: the arena, the clamp and the
-    obstacles' bounce are."""
-    out_t, out_y = [], []
-    for flip_x in (False, True):
-        for flip_y in (False, True):
-            for swap in (False, True):
-                if not (flip_x or flip_y or swap):
-                    continue
-                t = tokens.clone()
-                perm = torch.arange(N_ACTIONS)
-                pairs = t[..., :8].reshape(
-                    *t.shape[:-1], 4, 2
-                )  # own pos, own vel, rel pos, rel vel
-                if flip_x:
-                    pairs[..., 0] = -pairs[..., 0]
-                    perm = perm[[0, 2, 1, 3, 4]]
-                if flip_y:
-                    pairs[..., 1] = -pairs[..., 1]
-                    perm = perm[[0, 1, 2, 4, 3]]
-                if swap:
-                    pairs = pairs.flip(-1)
-                    perm = perm[[0, 3, 4, 1, 2]]
-                t[..., :8] = pairs.reshape(*t.shape[:-1], 8)
-                out_t.append(t)
-                out_y.append(y.reshape(len(y), -1, N_ACTIONS)[..., perm].reshape(len(y), -1))
-    return torch.cat(out_t), real.repeat(7, 1), torch.cat(out_y)
-
-
-class SceneNet(nn.Module):
-    """Sensed obstacles (with own state) -> shared MLP -> max-pool -> MLP with own state -> 35 logits; with
-    ``attention`` > 0, that many self-attention layers (4 heads) over the codes and an own-state token before the
-    pooling, so that each code can read the other obstacles."""
-
-    def __init__(self, width: int = 128, hidden: int = 256, attention: int = 0) -> None:
-        super().__init__()
-        self.register_buffer("mean", torch.zeros(CONTACT_INPUTS))
-        self.register_buffer("std", torch.ones(CONTACT_INPUTS))
-        self.token = nn.Sequential(
-            nn.Linear(CONTACT_INPUTS, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU()
-        )
-        self.attention = None
-        if attention:
-            self.own = nn.Linear(4, width)
-            layer = nn.TransformerEncoderLayer(width, 4, 2 * width, dropout=0.0, batch_first=True)
-            self.attention = nn.TransformerEncoder(layer, attention, enable_nested_tensor=False)
-        self.head = nn.Sequential(
-            nn.Linear(width + 4, hidden), nn.ReLU(),
-            nn.Linear(hidden, hidden), nn.ReLU(),
-            nn.Linear(hidden, (LOOKAHEAD + 1) * N_ACTIONS),
-        )  # fmt: skip
-
-    def forward(self, tokens: Tensor, real: Tensor) -> Tensor:
-        z = (tokens - self.mean) / self.std
-        own = z[:, 0, :4]
-        if self.attention is None:
-            pooled = (self.token(z) * real[..., None]).amax(dim=1)
-        else:
-            codes = torch.cat([self.own(own)[:, None], self.token(z)], dim=1)
-            valid = torch.cat([torch.ones_like(real[:, :1]), real], dim=1)
-            codes = self.attention(codes, src_key_padding_mask=~valid)
-            pooled = codes.masked_fill(~valid[..., None], -math.inf).amax(dim=1)
-        return self.head(torch.cat([pooled, own], -1))
-
-    def flags(self, tokens: Tensor, real: Tensor, read: str) -> Tensor:
-        """The actions flagged ``(B, 5)``: by the removal logits (``removals``), or those ``deepest_safe`` of the
-        depth logits leaves out (``depths``)."""
-        logits = self(tokens, real)
-        if read == "depths":
-            return ~deepest_safe(
-                logits[:, : LOOKAHEAD * N_ACTIONS].reshape(-1, LOOKAHEAD, N_ACTIONS) <= 0
-            )
-        return logits[:, LOOKAHEAD * N_ACTIONS :] > 0
-
-    def keep(self, tokens: Tensor, real: Tensor, read: str) -> Tensor:
-        """The actions not flagged ``(B, 5)``, all five where every one is."""
-        kept = ~self.flags(tokens, real, read)
-        return torch.where(kept.any(-1, keepdim=True), kept, torch.ones_like(kept))
-
-
-def make_rows(
-    config: FormationConfig,
-    samples: int,
-    counts: list[int],
-    near: float,
-    drop: float,
-    seed: int,
-    log,
-) -> tuple:
-    """``samples`` rows of :func:`draw`'s scenes, ``k`` cycling through ``counts``, with a share ``drop`` of the
-    rows where every action is safe to depth 6 left out: tokens, sensed slots, :func:`labels_of`."""
-    g = torch.Generator().manual_seed(seed)
-    toks, reals, ys, have, t0 = [], [], [], 0, time.perf_counter()
-    chunk = 0
-    while have < samples:
-        k = counts[chunk % len(counts)]
-        prepared, depths = draw(config, 50_000, k, near, g)
-        plain = depths.all(-1).all(-1)
-        kept = ~plain | (torch.rand(len(plain), generator=g) >= drop)
-        tokens, real = contact_tokens(prepared, 1)
-        toks.append(tokens[kept])
-        reals.append(real[kept])
-        ys.append(labels_of(depths[kept]))
-        have += int(kept.sum())
-        chunk += 1
-        if chunk % 10 == 0:
-            log(f"scenes: {have:,} rows ({time.perf_counter() - t0:.0f} s)")
-    return torch.cat(toks)[:samples], torch.cat(reals)[:samples], torch.cat(ys)[:samples]
-
-
-def fit(
-    net: SceneNet,
-    tokens: Tensor,
-    real: Tensor,
-    y: Tensor,
-    epochs: int,
-    seed: int,
-    deep_weight: float,
-    log,
-) -> None:
-    """Adam with a cosine decay 1e-3 -> 1e-5, binary cross-entropy with the removal bits that the 1-step rule does
-    not make (the deep removals) weighted ``deep_weight``. ``seed`` redraws the ``nn.Linear`` layers and the minibatch
-    order; an attention layer's input projection (not an ``nn.Linear``) keeps the weights it was built with, drawn from
-    the process's default torch seed, so a fresh process still gives the same fit."""
-    sensed = tokens[real]
-    net.mean.copy_(sensed.mean(0))
-    net.std.copy_(sensed.std(0) + 1e-6)
-    torch.manual_seed(seed)
-    for module in net.modules():
-        if isinstance(module, nn.Linear):
-            module.reset_parameters()
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
-    steps = epochs * (len(tokens) // 4096)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps, eta_min=1e-5)
-    g = torch.Generator().manual_seed(seed)
-    for epoch in range(epochs):
-        total, t0 = 0.0, time.perf_counter()
-        order = torch.randperm(len(tokens), generator=g)
-        for idx in order[: len(order) // 4096 * 4096].reshape(-1, 4096):
-            target = y[idx]
-            weight = torch.ones_like(target)
-            weight[:, -N_ACTIONS:] += (deep_weight - 1) * deep_bits(target)
-            loss = nn.functional.binary_cross_entropy_with_logits(
-                net(tokens[idx], real[idx]), target, weight
-            )
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            sched.step()
-            total += float(loss.detach())
-        log(
-            f"scene net: epoch {epoch + 1}/{epochs}, loss {total / (len(order) // 4096):.5f}, "
-            f"{time.perf_counter() - t0:.0f} s"
-        )
+def keep_of(net: SceneNet, tokens: Tensor, real: Tensor, read: str) -> Tensor:
+    """The actions ``net`` does not flag, read by ``read`` (``removals`` or ``depths``), all five where it flags
+    every one."""
+    kept = ~net.flags(tokens, real, read)
+    return torch.where(kept.any(-1, keepdim=True), kept, torch.ones_like(kept))
 
 
 def test_rows(model_path: str, episodes: int) -> tuple[Tensor, Tensor, Tensor]:
@@ -364,7 +135,7 @@ def with_scene_net(model: PPO, net: SceneNet, combine: str, read: str) -> PPO:
     def acting_keep(self, obs, features, mask_keep=None, use_head=True):
         prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
         tokens, real = contact_tokens(prepared, n_agents)
-        keep = narrow(self.veto_net.contact.keep(tokens, real), net.keep(tokens, real, read))
+        keep = narrow(self.veto_net.contact.keep(tokens, real), keep_of(net, tokens, real, read))
         prob = self.veto_net.probabilities(self.veto_inputs(obs, features))
         if combine == "scene+head":
             keep = narrow(keep, prob[..., :N_ACTIONS] <= threshold)
@@ -395,6 +166,9 @@ def main() -> None:
     ap.add_argument(
         "--attention", type=int, default=0, help="self-attention layers before the pooling"
     )
+    ap.add_argument(
+        "--gate", action="store_true", help="flag nothing where no obstacle is sensed (P31)"
+    )
     ap.add_argument("--epochs", type=int, default=15)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--test-episodes", type=int, default=200)
@@ -419,32 +193,40 @@ def main() -> None:
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
-    net = SceneNet(width=args.width, attention=args.attention)
     config = FormationConfig()
     if args.load:
-        net.load_state_dict(torch.load(args.load))
+        net = load_net(args.load, args.width, args.attention, args.gate)
     else:
+        net = SceneNet(LOOKAHEAD, width=args.width, attention=args.attention, gate=args.gate)
         t0 = time.perf_counter()
         if args.rows and Path(args.rows).exists():
             tokens, real, y = torch.load(args.rows)
         else:
-            tokens, real, y = make_rows(
-                config, args.samples, args.counts, args.near, args.drop, args.seed, log
+            tokens, real, y = scene_rows(
+                config,
+                args.samples,
+                args.counts,
+                args.near,
+                args.drop,
+                args.seed,
+                LOOKAHEAD,
+                0.0,
+                log,
             )
             if args.rows:
                 torch.save((tokens, real, y), args.rows)
         made = time.perf_counter() - t0
         if args.augment_deep:
-            deep = deep_bits(y).any(-1)
+            deep = deep_removals(y).any(-1)
             extra = symmetric_copies(tokens[deep], real[deep], y[deep])
             tokens, real, y = (torch.cat([a, b]) for a, b in zip((tokens, real, y), extra))
             log(f"deep rows' symmetric copies: {len(extra[0]):,} rows added")
-        fit(net, tokens, real, y, args.epochs, args.seed, args.deep_weight, log)
+        fit_scene_rows(net, tokens, real, y, args.epochs, args.seed, args.deep_weight, 4096, log)
         emit(
             {
                 "stage": "fit",
                 "rows": len(tokens),
-                "deep_rows": int(deep_bits(y).any(-1).sum()),
+                "deep_rows": int(deep_removals(y).any(-1).sum()),
                 "label_bits_set": round(float(y[:, -5:].mean()), 5),
                 "rows_s": round(made),
                 "fit_s": round(time.perf_counter() - t0 - made),
