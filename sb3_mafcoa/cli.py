@@ -340,25 +340,38 @@ def _contact_fit(args: argparse.Namespace, command: str) -> Any:
         raise ConfigError(f"{command}: --contact-*: {exc}") from exc
 
 
-def cmd_contact(args: argparse.Namespace) -> int:
-    from envs.scenarios import make_env
-    from sb3_mafcoa.model_io import load_model
-    from sb3_mafcoa.ship import portable
-    from sb3_mafcoa.veto import add_contact_part
-
+def _check_destination(args: argparse.Namespace, command: str) -> None:
+    """Exactly one of ``--out`` and ``--ship``; with ``--ship``, a shipped source and a new name
+    (checked before the fit, so a wrong one fails at once)."""
     if (args.out is None) == (args.ship is None):
-        raise ConfigError("contact: give exactly one of --out and --ship")
-    if args.ship:  # before the fit: a wrong source or name fails at once
+        raise ConfigError(f"{command}: give exactly one of --out and --ship")
+    if args.ship:
         from sb3_mafcoa.ship import shipped_source
 
         shipped_source(args.model, args.ship)
-    fit = _contact_fit(args, "contact")
+
+
+def _load_for_part(args: argparse.Namespace) -> tuple[Any, str]:
+    """``args.model`` (checked against ``--scenario``'s env where given) and the scenario the
+    part's rows follow (``obstacles-N`` for the model's N by default)."""
+    from envs.scenarios import make_env
+    from sb3_mafcoa.model_io import load_model
+
     env = make_env(args.scenario) if args.scenario else None
     model = load_model(
         args.model, env.observation_space(env.possible_agents[0]) if env is not None else None
     )
     n_agents = model.observation_space["team_obs"].shape[0]
-    scenario = args.scenario or f"obstacles-{n_agents}"
+    return model, args.scenario or f"obstacles-{n_agents}"
+
+
+def cmd_contact(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.ship import portable
+    from sb3_mafcoa.veto import add_contact_part
+
+    _check_destination(args, "contact")
+    fit = _contact_fit(args, "contact")
+    model, scenario = _load_for_part(args)
     report = add_contact_part(model, scenario, fit)
     where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
     command = (
@@ -672,22 +685,9 @@ def build_parser() -> argparse.ArgumentParser:
         "the head (sb3_mafcoa.contact): fitted on synthetic single-obstacle rows to the exact "
         "1-step rule, it bounds the head's obstacle flags",
     )
-    p.add_argument(
-        "model", help="checkpoint zip with a fitted veto head (python -m sb3_mafcoa veto)"
+    _add_part_arguments(
+        p, "checkpoint zip with a fitted veto head (python -m sb3_mafcoa veto)", "rows"
     )
-    p.add_argument(
-        "--out", help="zip to write (every other weight unchanged), and a .json beside it"
-    )
-    p.add_argument(
-        "--ship",
-        metavar="NAME",
-        help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
-        "(MODEL must be a shipped checkpoint)",
-    )
-    p.add_argument(
-        "--scenario", help="the env the rows follow (default: obstacles-N for the model's N)"
-    )
-    p.add_argument("--seed", type=int, default=0, help="the rows' draws, weights and batch order")
     _add_contact_arguments(p)
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.set_defaults(func=cmd_contact)
@@ -700,23 +700,11 @@ def build_parser() -> argparse.ArgumentParser:
         "added (sb3_mafcoa.scene): a set network over the sensed obstacles, fitted on synthetic "
         "scenes to the head's obstacle rule, that narrows the contact part's kept actions",
     )
-    p.add_argument(
-        "model",
-        help="checkpoint zip whose veto head has a contact part (python -m sb3_mafcoa contact)",
+    _add_part_arguments(
+        p,
+        "checkpoint zip whose veto head has a contact part (python -m sb3_mafcoa contact)",
+        "scenes",
     )
-    p.add_argument(
-        "--out", help="zip to write (every other weight unchanged), and a .json beside it"
-    )
-    p.add_argument(
-        "--ship",
-        metavar="NAME",
-        help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
-        "(MODEL must be a shipped checkpoint)",
-    )
-    p.add_argument(
-        "--scenario", help="the env the scenes follow (default: obstacles-N for the model's N)"
-    )
-    p.add_argument("--seed", type=int, default=0, help="the scenes' draws, weights, batch order")
     p.add_argument(
         "--scene-from",
         metavar="ZIP",
@@ -782,6 +770,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _add_part_arguments(p: argparse.ArgumentParser, model_help: str, rows: str) -> None:
+    """The arguments ``contact`` and ``scene`` share: the model, where the copy goes, the env
+    its synthetic ``rows`` follow and their seed."""
+    p.add_argument("model", help=model_help)
+    p.add_argument(
+        "--out", help="zip to write (every other weight unchanged), and a .json beside it"
+    )
+    p.add_argument(
+        "--ship",
+        metavar="NAME",
+        help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
+        "(MODEL must be a shipped checkpoint)",
+    )
+    p.add_argument(
+        "--scenario", help=f"the env the {rows} follow (default: obstacles-N for the model's N)"
+    )
+    p.add_argument("--seed", type=int, default=0, help=f"the {rows}' draws, weights, batch order")
+
+
 def _add_contact_arguments(p: argparse.ArgumentParser) -> None:
     from sb3_mafcoa.contact import DEFAULT_CONTACT_FIT
 
@@ -835,30 +842,19 @@ def _recorded_fit(checkpoint: str) -> dict[str, Any]:
 
 
 def cmd_scene(args: argparse.Namespace) -> int:
-    from envs.scenarios import make_env
     from sb3_mafcoa.model_io import load_model
     from sb3_mafcoa.scene import DEFAULT_SCENE_FIT
     from sb3_mafcoa.ship import portable
     from sb3_mafcoa.veto import _env_config, add_scene_part, copy_scene_part
 
-    if (args.out is None) == (args.ship is None):
-        raise ConfigError("scene: give exactly one of --out and --ship")
-    if args.ship:  # before the fit: a wrong source or name fails at once
-        from sb3_mafcoa.ship import shipped_source
-
-        shipped_source(args.model, args.ship)
+    _check_destination(args, "scene")
     fit = _scene_fit(args)
     if args.scene_from and fit != DEFAULT_SCENE_FIT:
         raise ConfigError(
             "scene: --scene-from copies a fitted scene part; leave out the fit's flags "
             "(--seed, --scene-*, --deep-weight, --no-copies)"
         )
-    env = make_env(args.scenario) if args.scenario else None
-    model = load_model(
-        args.model, env.observation_space(env.possible_agents[0]) if env is not None else None
-    )
-    n_agents = model.observation_space["team_obs"].shape[0]
-    scenario = args.scenario or f"obstacles-{n_agents}"
+    model, scenario = _load_for_part(args)
     where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
     if args.scene_from:
         _env_config(model.policy, scenario, "scene")  # the model is for this env

@@ -113,3 +113,18 @@ def tiny_ppo(
         **extra,
         **kw,
     )
+
+
+def shipping_folder(tmp_path, monkeypatch, source):
+    """A checkpoints folder under ``tmp_path`` holding a copy of the shipped ``source`` zip and
+    the manifest, made ``sb3_mafcoa.ship``'s ``CHECKPOINT_DIR``; returns the copy's path."""
+    import shutil
+
+    import sb3_mafcoa.ship as ship_module
+
+    folder = tmp_path / "checkpoints"
+    folder.mkdir()
+    shutil.copy(source, folder)
+    shutil.copy(source.parent / "MANIFEST.json", folder)
+    monkeypatch.setattr(ship_module, "CHECKPOINT_DIR", folder)
+    return folder / source.name

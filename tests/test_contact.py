@@ -2,7 +2,6 @@
 place in the head and the policy, save and load, and the ``contact`` command."""
 
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -26,6 +25,7 @@ from sb3_mafcoa.pretrained import pretrained_path
 from sb3_mafcoa.safety import safe_depths
 from sb3_mafcoa.veto import add_contact_part, fit_veto_head
 from sb3_mafcoa.veto_net import VetoNet, validate_veto_head
+from tests.helpers import shipping_folder
 from tests.test_veto import _played
 
 SOURCE = pretrained_path("mafcoa", "obstacles-3")
@@ -201,7 +201,6 @@ def test_a_head_fitted_with_contact_true_fits_its_contact_part_first():
 
 
 def test_contact_cli(tmp_path, capsys, monkeypatch):
-    import sb3_mafcoa.ship as ship_module
 
     out = tmp_path / "c.zip"
     small = ["--contact-samples", "20000", "--contact-epochs", "1"]
@@ -220,14 +219,11 @@ def test_contact_cli(tmp_path, capsys, monkeypatch):
     assert "--contact-samples 20000 --contact-epochs 1 --seed 0 --out" in record["command"]
     assert PPO.load(out, device="cpu").policy.veto_head["contact"] is True
 
-    folder = tmp_path / "checkpoints"
-    folder.mkdir()
-    shutil.copy(VETOED, folder)
-    shutil.copy(VETOED.parent / "MANIFEST.json", folder)
-    monkeypatch.setattr(ship_module, "CHECKPOINT_DIR", folder)
+    source = shipping_folder(tmp_path, monkeypatch, VETOED)
+    folder = source.parent
     name = "mafcoa-veto-contact_obstacles-3"
     flags = [*small, "--eval-episodes", "2", "--ship", name]
-    assert cli_main(["contact", str(folder / VETOED.name), *flags]) == 0
+    assert cli_main(["contact", str(source), *flags]) == 0
     manifest = json.loads((folder / "MANIFEST.json").read_text())
     entry = manifest[name]
     assert entry["evaluation"]["episodes"] == 2 and entry["contact_fit"]["samples"] == 20000

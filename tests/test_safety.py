@@ -30,6 +30,7 @@ from sb3_mafcoa.safety import (
     validate_mask_loss_coef,
     validate_safety_mask,
 )
+from tests.helpers import shipping_folder
 
 OBSTACLES_ONLY = dict(teammates="none")
 
@@ -266,17 +267,11 @@ def test_train_config_fills_the_mask_from_the_env_and_refuses_contradictions():
 
 def test_ship_shielded_writes_the_zip_and_a_manifest_entry(tmp_path, monkeypatch):
     import json
-    import shutil
 
     import sb3_mafcoa.ship as ship_module
 
-    shipped = pretrained_path("mafcoa", "obstacles-3").parent
-    folder = tmp_path / "checkpoints"
-    folder.mkdir()
-    shutil.copy(shipped / "mafcoa_obstacles-3.zip", folder)
-    shutil.copy(shipped / "MANIFEST.json", folder)
-    monkeypatch.setattr(ship_module, "CHECKPOINT_DIR", folder)
-    source = folder / "mafcoa_obstacles-3.zip"
+    source = shipping_folder(tmp_path, monkeypatch, pretrained_path("mafcoa", "obstacles-3"))
+    folder = source.parent
     entry = ship_module.ship_shielded(source, "mafcoa-shielded_obstacles-3", {"lookahead": 2}, 2)
     manifest = json.loads((folder / "MANIFEST.json").read_text())
     assert manifest["mafcoa-shielded_obstacles-3"] == json.loads(json.dumps(entry))

@@ -3,7 +3,6 @@ symmetric copies, the net's flags, its fit, its place in the head and the policy
 and the ``scene`` command."""
 
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -29,6 +28,7 @@ from sb3_mafcoa.scene import (
 )
 from sb3_mafcoa.veto import add_scene_part, copy_scene_part, fit_veto_head
 from sb3_mafcoa.veto_net import VetoNet, narrow, validate_veto_head
+from tests.helpers import shipping_folder
 from tests.test_veto import _played
 
 SOURCE = pretrained_path("mafcoa", "obstacles-3")
@@ -214,7 +214,6 @@ def test_scene_cli(tmp_path, capsys, monkeypatch):
     import functools
 
     import sb3_mafcoa.scene as scene_module
-    import sb3_mafcoa.ship as ship_module
 
     # small draws for speed (not flags of the command: they only batch and score the fit)
     small_draws = functools.partial(SceneFit, scenes_per_draw=2000, held_out=2000)
@@ -243,14 +242,11 @@ def test_scene_cli(tmp_path, capsys, monkeypatch):
     loaded = PPO.load(out, device="cpu").policy
     assert loaded.veto_head["scene"] is True and loaded.veto_net.scene.attention is not None
 
-    folder = tmp_path / "checkpoints"
-    folder.mkdir()
-    shutil.copy(CONTACT, folder)
-    shutil.copy(CONTACT.parent / "MANIFEST.json", folder)
-    monkeypatch.setattr(ship_module, "CHECKPOINT_DIR", folder)
+    source = shipping_folder(tmp_path, monkeypatch, CONTACT)
+    folder = source.parent
     name = "mafcoa-veto-scene_obstacles-3"
     flags = [*small, "--eval-episodes", "2", "--ship", name]
-    assert cli_main(["scene", str(folder / CONTACT.name), *flags]) == 0
+    assert cli_main(["scene", str(source), *flags]) == 0
     manifest = json.loads((folder / "MANIFEST.json").read_text())
     entry = manifest[name]
     assert (

@@ -39,7 +39,7 @@ from sb3_mafcoa.veto_net import (
     obstacle_rows,
     validate_veto_head,
 )
-from tests.helpers import tiny_ppo
+from tests.helpers import shipping_folder, tiny_ppo
 
 SOURCE = pretrained_path("mafcoa", "obstacles-3")
 TINY = dict(episodes=4, gather_obstacles=(24,), rounds=1, round_episodes=3, epochs=2)
@@ -688,14 +688,8 @@ def test_a_vetoed_checkpoint_cannot_start_a_run_without_its_head(vetoed, tmp_pat
 def test_veto_ship_writes_the_zip_and_a_manifest_entry(tmp_path, monkeypatch, capsys):
     import shutil
 
-    import sb3_mafcoa.ship as ship_module
-
-    folder = tmp_path / "checkpoints"
-    folder.mkdir()
-    shutil.copy(SOURCE, folder)
-    shutil.copy(SOURCE.parent / "MANIFEST.json", folder)
-    monkeypatch.setattr(ship_module, "CHECKPOINT_DIR", folder)
-    source = folder / SOURCE.name
+    source = shipping_folder(tmp_path, monkeypatch, SOURCE)
+    folder = source.parent
     args = ["--episodes", "3", "--gather-obstacles", "24", "--rounds", "0", "--epochs", "1"]
     name = "mafcoa-veto_obstacles-3"
     flags = [*args, "--eval-episodes", "2", "--ship", name]
