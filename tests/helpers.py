@@ -128,3 +128,18 @@ def shipping_folder(tmp_path, monkeypatch, source):
     shutil.copy(source.parent / "MANIFEST.json", folder)
     monkeypatch.setattr(ship_module, "CHECKPOINT_DIR", folder)
     return folder / source.name
+
+
+def assert_saved_and_loaded_alike(model, batch, path) -> None:
+    """``model`` saved to ``path`` loads with the same veto head settings and weights and acts
+    alike on ``batch``."""
+    actions, _ = model.predict(batch, deterministic=True)
+    model.save(path)
+    loaded = PPO.load(path, device="cpu")
+    assert loaded.policy.veto_head == model.policy.veto_head
+    for (name, a), b in zip(
+        model.policy.veto_net.state_dict().items(), loaded.policy.veto_net.state_dict().values()
+    ):
+        assert torch.equal(a, b), name
+    again, _ = loaded.predict(batch, deterministic=True)
+    np.testing.assert_array_equal(actions, again)

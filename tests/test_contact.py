@@ -25,7 +25,7 @@ from sb3_mafcoa.pretrained import pretrained_path
 from sb3_mafcoa.safety import safe_depths
 from sb3_mafcoa.veto import add_contact_part, fit_veto_head
 from sb3_mafcoa.veto_net import VetoNet, validate_veto_head
-from tests.helpers import shipping_folder
+from tests.helpers import assert_saved_and_loaded_alike, shipping_folder
 from tests.test_veto import _played
 
 SOURCE = pretrained_path("mafcoa", "obstacles-3")
@@ -165,16 +165,7 @@ def test_a_contact_part_acts_in_predict_and_is_saved_and_loaded(with_contact, tm
     assert not (keep & ~contact).any()  # every action taken is one the contact part keeps
     assert contact[np.arange(len(actions)), actions].all()
     assert (~contact).any()  # it did flag some
-    path = tmp_path / "contact.zip"
-    model.save(path)
-    loaded = PPO.load(path, device="cpu")
-    assert loaded.policy.veto_head == policy.veto_head
-    for (name, a), b in zip(
-        policy.veto_net.state_dict().items(), loaded.policy.veto_net.state_dict().values()
-    ):
-        assert torch.equal(a, b), name
-    again, _ = loaded.predict(batch, deterministic=True)
-    np.testing.assert_array_equal(actions, again)
+    assert_saved_and_loaded_alike(model, batch, tmp_path / "contact.zip")
 
 
 def test_add_contact_part_refuses_bad_input(with_contact):

@@ -28,7 +28,7 @@ from sb3_mafcoa.scene import (
 )
 from sb3_mafcoa.veto import add_scene_part, copy_scene_part, fit_veto_head
 from sb3_mafcoa.veto_net import VetoNet, narrow, validate_veto_head
-from tests.helpers import shipping_folder
+from tests.helpers import assert_saved_and_loaded_alike, shipping_folder
 from tests.test_veto import _played
 
 SOURCE = pretrained_path("mafcoa", "obstacles-3")
@@ -182,16 +182,7 @@ def test_a_scene_part_acts_in_predict_and_is_saved_and_loaded(with_scene, tmp_pa
         actions, _ = model.predict(batch, deterministic=True)
     assert not (keep & ~bound).any()  # every action left is one the contact and scene parts keep
     assert bound[np.arange(len(actions)), actions].all()
-    path = tmp_path / "scene.zip"
-    model.save(path)
-    loaded = PPO.load(path, device="cpu")
-    assert loaded.policy.veto_head == policy.veto_head
-    for (name, a), b in zip(
-        policy.veto_net.state_dict().items(), loaded.policy.veto_net.state_dict().values()
-    ):
-        assert torch.equal(a, b), name
-    again, _ = loaded.predict(batch, deterministic=True)
-    np.testing.assert_array_equal(actions, again)
+    assert_saved_and_loaded_alike(model, batch, tmp_path / "scene.zip")
 
 
 def test_add_scene_part_refuses_bad_input(with_scene):
