@@ -5,8 +5,8 @@ from the agent's sensed obstacles (:func:`sb3_mafcoa.safety.safe_depths`, then
 :func:`~sb3_mafcoa.safety.deepest_safe`). Its removals are a function of the agent's own position
 and velocity and its sensed obstacle rows alone, so a set network of those can be fitted on
 scenes drawn without a rollout, as many as labelling allows. The veto heads fitted on the
-policy's own rollouts miss most of the removals the 1-step rule does not make (the deep ones:
-72-79% flagged by P29's heads), and those are the choices that end in an obstacle contact.
+policy's own rollouts miss a quarter of the removals the 1-step rule does not make (P29's heads
+flag 72-79% of these deep ones), and those are the choices that end in an obstacle contact.
 
 A head with ``veto_head.scene: true`` (which needs ``contact: true``) holds a :class:`SceneNet`:
 its flags narrow the contact part's kept actions (where they leave one, as
