@@ -62,7 +62,11 @@ def loop_rows(model: PPO, first: int, episodes: int, n_obstacles: int) -> tuple[
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--agents", type=int, choices=(3, 6), default=6)
-    ap.add_argument("--load", help="a saved scene net; without it, the shipped checkpoint alone")
+    ap.add_argument("--load", help="a saved scene net; without it, the checkpoint alone")
+    ap.add_argument(
+        "--model",
+        help="play this checkpoint as it is (e.g. one with a scene part) instead of the shipped contact one",
+    )
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--attention", type=int, default=0)
     ap.add_argument(
@@ -77,9 +81,13 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     emit = jsonl_emitter(args.out)
-    path = f"sb3_mafcoa/checkpoints/{SHIPPED[args.agents]}.zip"
+    path = args.model or f"sb3_mafcoa/checkpoints/{SHIPPED[args.agents]}.zip"
     model = PPO.load(path, device="cpu")
     net = None
+    if args.load and args.model:
+        raise SystemExit(
+            "give --load (a net wired into the shipped contact checkpoint) or --model, not both"
+        )
     if args.load:
         net = load_net(args.load, args.width, args.attention, args.gate)
         model = with_scene_net(model, net, args.combine, "removals")
