@@ -845,7 +845,7 @@ def cmd_scene(args: argparse.Namespace) -> int:
     from sb3_mafcoa.model_io import load_model
     from sb3_mafcoa.scene import DEFAULT_SCENE_FIT
     from sb3_mafcoa.ship import portable
-    from sb3_mafcoa.veto import _env_config, add_scene_part, copy_scene_part
+    from sb3_mafcoa.veto import add_scene_part, copy_scene_part
 
     _check_destination(args, "scene")
     fit = _scene_fit(args)
@@ -857,8 +857,7 @@ def cmd_scene(args: argparse.Namespace) -> int:
     model, scenario = _load_for_part(args)
     where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
     if args.scene_from:
-        _env_config(model.policy, scenario, "scene")  # the model is for this env
-        copy_scene_part(model, load_model(args.scene_from))
+        copy_scene_part(model, load_model(args.scene_from), scenario)
         source = portable(args.scene_from)
         report = {"copied_from": source, **_recorded_fit(args.scene_from)}
         command = (

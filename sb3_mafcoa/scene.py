@@ -34,6 +34,7 @@ cosine step-size decay, weighted binary cross-entropy), a dozen lines.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -493,10 +494,10 @@ def fit_scene(
         say,
         fit.scenes_per_draw,
     )
-    deep_rows = int(deep_removals(y).any(-1).sum())
+    deep = deep_removals(y).any(-1)
+    deep_rows = int(deep.sum())
     added = 0
     if fit.copies:
-        deep = deep_removals(y).any(-1)
         extra = symmetric_copies(tokens[deep], real[deep], y[deep])
         added = len(extra[0])
         tokens, real, y = (torch.cat([a, b]) for a, b in zip((tokens, real, y), extra))
@@ -510,10 +511,11 @@ def fit_scene(
     del tokens, real, y
     g = torch.Generator().manual_seed(fit.seed + 1)
     prepared, depths = draw_scenes(config, fit.held_out, 12, 0.5, g, net.lookahead, margin)
+    held_tokens, held_real = contact_tokens(prepared, 1)
     with torch.no_grad():
-        held = scene_scores(net.flags(*contact_tokens(prepared, 1)).cpu(), depths)
+        held = scene_scores(net.flags(held_tokens.to(device), held_real.to(device)).cpu(), depths)
     report = {
-        "settings": {k: (list(v) if isinstance(v, tuple) else v) for k, v in fit.__dict__.items()},
+        "settings": dataclasses.asdict(fit),
         "rows": fit.samples + added,
         "deep_rows": deep_rows,
         "copies_added": added,

@@ -30,6 +30,7 @@ The class-balanced binary cross-entropy is written here rather than taken from a
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -535,23 +536,17 @@ def add_scene_part(
     labels = policy.veto_head["labels"]
     scene = SceneNet(labels["lookahead"], width=fit.width, attention=fit.attention)
     report = fit_scene(scene.to(policy.device), config, fit, labels["margin"], log)
-    policy.veto_net.scene = scene
-    policy.veto_head = {
-        **policy.veto_head,
-        "scene": True,
-        "scene_width": fit.width,
-        "scene_attention": fit.attention,
-    }
-    model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
+    _install_scene_part(model, scene)
     return report
 
 
-def copy_scene_part(model: PPO, source: PPO) -> None:
+def copy_scene_part(model: PPO, source: PPO, scenario: str) -> None:
     """Give ``model``'s fitted veto head, which has a contact part, a copy of ``source``'s fitted
     scene part and set ``scene: true`` (as :func:`add_scene_part` does, without a fit). A scene
     part reads one agent's own state and sensed obstacles only, so one fit serves every team
     size; the two heads' obstacle rules (``labels`` lookahead and margin) must agree.
 
+    :param scenario: the env ``model`` is for (checked as :func:`add_scene_part` checks it).
     :raises ValueError: ``model`` cannot take a scene part (:func:`add_scene_part`'s checks),
         ``source`` has no fitted one, or the rules differ.
     """
@@ -565,6 +560,7 @@ def copy_scene_part(model: PPO, source: PPO) -> None:
     if not bool(other.veto_net.scene.fitted):
         raise ValueError("copy_scene_part: the source policy's scene part is not fitted")
     _check_scene_target(policy, "copy_scene_part")
+    _env_config(policy, scenario, "copy_scene_part")
     rule = ("lookahead", "margin")
     mine = {k: policy.veto_head["labels"][k] for k in rule}
     theirs = {k: other.veto_head["labels"][k] for k in rule}
@@ -573,13 +569,20 @@ def copy_scene_part(model: PPO, source: PPO) -> None:
             f"copy_scene_part: the source's scene part is fitted to the rule {theirs}, this "
             f"head's labels are {mine}"
         )
-    arch = {k: other.veto_head[k] for k in ("scene_width", "scene_attention")}
-    scene = SceneNet(
-        mine["lookahead"], width=arch["scene_width"], attention=arch["scene_attention"]
-    )
-    scene.load_state_dict(other.veto_net.scene.state_dict())
-    policy.veto_net.scene = scene.to(policy.device).eval()
-    policy.veto_head = {**policy.veto_head, "scene": True, **arch}
+    _install_scene_part(model, copy.deepcopy(other.veto_net.scene).to(policy.device).eval())
+
+
+def _install_scene_part(model: PPO, scene: SceneNet) -> None:
+    """Put the fitted ``scene`` into ``model``'s veto head and record its form in the head's
+    settings and ``model.policy_kwargs`` (so the zip rebuilds it)."""
+    policy = model.policy
+    policy.veto_net.scene = scene
+    policy.veto_head = {
+        **policy.veto_head,
+        "scene": True,
+        "scene_width": scene.width,
+        "scene_attention": scene.layers,
+    }
     model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
 
 

@@ -130,10 +130,9 @@ def shipping_folder(tmp_path, monkeypatch, source):
     return folder / source.name
 
 
-def assert_saved_and_loaded_alike(model, batch, path) -> None:
-    """``model`` saved to ``path`` loads with the same veto head settings and weights and acts
-    alike on ``batch``."""
-    actions, _ = model.predict(batch, deterministic=True)
+def saved_and_loaded(model, path):
+    """``model`` saved to ``path`` and loaded again, checked to hold the same veto head settings
+    and weights; the loaded model."""
     model.save(path)
     loaded = PPO.load(path, device="cpu")
     assert loaded.policy.veto_head == model.policy.veto_head
@@ -141,5 +140,4 @@ def assert_saved_and_loaded_alike(model, batch, path) -> None:
         model.policy.veto_net.state_dict().items(), loaded.policy.veto_net.state_dict().values()
     ):
         assert torch.equal(a, b), name
-    again, _ = loaded.predict(batch, deterministic=True)
-    np.testing.assert_array_equal(actions, again)
+    return loaded

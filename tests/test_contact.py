@@ -25,7 +25,7 @@ from sb3_mafcoa.pretrained import pretrained_path
 from sb3_mafcoa.safety import safe_depths
 from sb3_mafcoa.veto import add_contact_part, fit_veto_head
 from sb3_mafcoa.veto_net import VetoNet, validate_veto_head
-from tests.helpers import assert_saved_and_loaded_alike, shipping_folder
+from tests.helpers import saved_and_loaded, shipping_folder
 from tests.test_veto import _played
 
 SOURCE = pretrained_path("mafcoa", "obstacles-3")
@@ -165,7 +165,8 @@ def test_a_contact_part_acts_in_predict_and_is_saved_and_loaded(with_contact, tm
     assert not (keep & ~contact).any()  # every action taken is one the contact part keeps
     assert contact[np.arange(len(actions)), actions].all()
     assert (~contact).any()  # it did flag some
-    assert_saved_and_loaded_alike(model, batch, tmp_path / "contact.zip")
+    again, _ = saved_and_loaded(model, tmp_path / "contact.zip").predict(batch, deterministic=True)
+    np.testing.assert_array_equal(actions, again)
 
 
 def test_add_contact_part_refuses_bad_input(with_contact):

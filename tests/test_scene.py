@@ -28,7 +28,7 @@ from sb3_mafcoa.scene import (
 )
 from sb3_mafcoa.veto import add_scene_part, copy_scene_part, fit_veto_head
 from sb3_mafcoa.veto_net import VetoNet, narrow, validate_veto_head
-from tests.helpers import assert_saved_and_loaded_alike, shipping_folder
+from tests.helpers import saved_and_loaded, shipping_folder
 from tests.test_veto import _played
 
 SOURCE = pretrained_path("mafcoa", "obstacles-3")
@@ -182,7 +182,8 @@ def test_a_scene_part_acts_in_predict_and_is_saved_and_loaded(with_scene, tmp_pa
         actions, _ = model.predict(batch, deterministic=True)
     assert not (keep & ~bound).any()  # every action left is one the contact and scene parts keep
     assert bound[np.arange(len(actions)), actions].all()
-    assert_saved_and_loaded_alike(model, batch, tmp_path / "scene.zip")
+    again, _ = saved_and_loaded(model, tmp_path / "scene.zip").predict(batch, deterministic=True)
+    np.testing.assert_array_equal(actions, again)
 
 
 def test_add_scene_part_refuses_bad_input(with_scene):
@@ -251,7 +252,7 @@ def test_scene_cli(tmp_path, capsys, monkeypatch):
 def test_a_fitted_scene_part_is_copied_to_another_team_size(with_scene, tmp_path, capsys):
     model, _ = with_scene
     target = PPO.load(CONTACT6, device="cpu")
-    copy_scene_part(target, model)
+    copy_scene_part(target, model, "obstacles-6")
     assert target.policy.veto_head["scene"] is True
     for (name, a), b in zip(
         model.policy.veto_net.scene.state_dict().items(),
@@ -262,18 +263,20 @@ def test_a_fitted_scene_part_is_copied_to_another_team_size(with_scene, tmp_path
     observations, _ = env.reset(seed=5)
     target.predict(stack_observations(observations, env.agents), deterministic=True)
     with pytest.raises(ValueError, match="has a scene part already"):
-        copy_scene_part(target, model)
+        copy_scene_part(target, model, "obstacles-6")
     with pytest.raises(ValueError, match="source policy's veto head has no scene part"):
-        copy_scene_part(PPO.load(CONTACT6, device="cpu"), PPO.load(CONTACT, device="cpu"))
+        copy_scene_part(
+            PPO.load(CONTACT6, device="cpu"), PPO.load(CONTACT, device="cpu"), "obstacles-6"
+        )
     with pytest.raises(ValueError, match="has no contact part"):
-        copy_scene_part(PPO.load(VETOED, device="cpu"), model)
+        copy_scene_part(PPO.load(VETOED, device="cpu"), model, "obstacles-3")
     other_rule = PPO.load(CONTACT6, device="cpu")
     other_rule.policy.veto_head["labels"] = {
         **other_rule.policy.veto_head["labels"],
         "lookahead": 3,
     }
     with pytest.raises(ValueError, match="fitted to the rule"):
-        copy_scene_part(other_rule, model)
+        copy_scene_part(other_rule, model, "obstacles-6")
 
     source = tmp_path / "source.zip"
     model.save(source)

@@ -39,7 +39,7 @@ from sb3_mafcoa.veto_net import (
     obstacle_rows,
     validate_veto_head,
 )
-from tests.helpers import shipping_folder, tiny_ppo
+from tests.helpers import saved_and_loaded, shipping_folder, tiny_ppo
 
 SOURCE = pretrained_path("mafcoa", "obstacles-3")
 TINY = dict(episodes=4, gather_obstacles=(24,), rounds=1, round_episodes=3, epochs=2)
@@ -504,14 +504,7 @@ def test_a_fitted_head_acts_in_predict_and_in_ppos_paths(vetoed):
 
 def test_the_head_is_saved_and_loaded(vetoed, tmp_path):
     model, _ = vetoed
-    path = tmp_path / "vetoed.zip"
-    model.save(path)
-    loaded = PPO.load(path, device="cpu")
-    assert loaded.policy.veto_head == model.policy.veto_head
-    for (name, a), b in zip(
-        model.policy.veto_net.state_dict().items(), loaded.policy.veto_net.state_dict().values()
-    ):
-        assert torch.equal(a, b), name
+    loaded = saved_and_loaded(model, tmp_path / "vetoed.zip")
     rows = _rows(model, seed=3, episodes=1)
     again = _rows(loaded, seed=3, episodes=1)
     np.testing.assert_array_equal(np.concatenate(rows.chosen), np.concatenate(again.chosen))
