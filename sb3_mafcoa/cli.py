@@ -765,6 +765,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=SCENE.epochs,
         help=f"passes over the rows (default {SCENE.epochs})",
     )
+    p.add_argument(
+        "--scene-threshold",
+        type=float,
+        metavar="P",
+        help="the head's scene_threshold: the part flags an action whose removal probability is "
+        "above P (default: 0.5 for a fit, the source head's with --scene-from)",
+    )
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.set_defaults(func=cmd_scene)
     return parser
@@ -849,6 +856,10 @@ def cmd_scene(args: argparse.Namespace) -> int:
 
     _check_destination(args, "scene")
     fit = _scene_fit(args)
+    threshold = args.scene_threshold
+    if threshold is not None and not 0 < threshold < 1:
+        raise ConfigError(f"scene: --scene-threshold {threshold}: need a number in (0, 1)")
+    at = "" if threshold is None else f" --scene-threshold {threshold}"
     if args.scene_from and fit != DEFAULT_SCENE_FIT:
         raise ConfigError(
             "scene: --scene-from copies a fitted scene part; leave out the fit's flags "
@@ -857,22 +868,22 @@ def cmd_scene(args: argparse.Namespace) -> int:
     model, scenario = _load_for_part(args)
     where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
     if args.scene_from:
-        copy_scene_part(model, load_model(args.scene_from), scenario)
+        copy_scene_part(model, load_model(args.scene_from), scenario, threshold)
         source = portable(args.scene_from)
         report = {"copied_from": source, **_recorded_fit(args.scene_from)}
         command = (
             f"python -m sb3_mafcoa scene {portable(args.model)} --scenario {scenario} "
-            f"--scene-from {source} {where}"
+            f"--scene-from {source}{at} {where}"
         )
         return _ship_or_write(args, model, command, report, ("scene_fit",) * 2, "scene part")
-    report = add_scene_part(model, scenario, fit)
+    report = add_scene_part(model, scenario, fit, threshold=0.5 if threshold is None else threshold)
     command = (
         f"python -m sb3_mafcoa scene {portable(args.model)} --scenario {scenario} "
         f"--scene-samples {fit.samples} --scene-counts {' '.join(map(str, fit.counts))} "
         f"--scene-near {fit.near} --scene-drop {fit.drop} --deep-weight {fit.deep_weight} "
         f"{'--no-copies ' if not fit.copies else ''}--scene-width {fit.width} "
         f"--scene-attention {fit.attention} --scene-epochs {fit.epochs} "
-        f"--seed {fit.seed} {where}"
+        f"--seed {fit.seed}{at} {where}"
     )
     return _ship_or_write(args, model, command, report, ("scene_fit",) * 2, "scene part")
 

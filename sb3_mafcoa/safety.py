@@ -543,7 +543,8 @@ class SafetyMaskMixin(ActorCriticPolicy):
         tokens, real = contact_tokens(prepared, n_agents)
         keep = self.veto_net.contact.keep(tokens, real)
         if self.veto_net.scene is not None:
-            keep = narrow(keep, self.veto_net.scene.keep(tokens, real))
+            scene = self.veto_net.scene.keep(tokens, real, self.veto_head["scene_threshold"])
+            keep = narrow(keep, scene)
         return keep
 
     def safe_actions(self, obs: PyTorchObs) -> Tensor | None:

@@ -319,24 +319,32 @@ class SceneNet(nn.Module):
             pooled = codes.masked_fill(~valid[..., None], -math.inf).amax(dim=1)
         return self.head(torch.cat([pooled, own], -1))
 
-    def flags(self, tokens: Tensor, real: Tensor, read: str = "removals") -> Tensor:
-        """The actions flagged ``(B, 5)``: by the removal logits (``removals``), or those
-        :func:`~sb3_mafcoa.safety.deepest_safe` of the depth logits leaves out (``depths``);
-        none where no obstacle is sensed with ``gate``."""
+    def flags(
+        self, tokens: Tensor, real: Tensor, read: str = "removals", threshold: float = 0.5
+    ) -> Tensor:
+        """The actions flagged ``(B, 5)``: those whose removal probability is above ``threshold``
+        (``removals``), or those :func:`~sb3_mafcoa.safety.deepest_safe` leaves out of the depths
+        whose unsafe probability is at most ``threshold`` (``depths``); none where no obstacle
+        is sensed with ``gate``."""
         from sb3_mafcoa.safety import deepest_safe
 
+        if not 0 < threshold < 1:
+            raise ValueError(f"SceneNet.flags: threshold={threshold!r}: need a number in (0, 1)")
+        cut = math.log(threshold / (1 - threshold))
         logits = self(tokens, real)
         width = self.lookahead * N_ACTIONS
         if read == "depths":
-            flags = ~deepest_safe(logits[:, :width].reshape(-1, self.lookahead, N_ACTIONS) <= 0)
+            depths = logits[:, :width].reshape(-1, self.lookahead, N_ACTIONS) <= cut
+            flags = ~deepest_safe(depths)
         elif read == "removals":
-            flags = logits[:, width:] > 0
+            flags = logits[:, width:] > cut
         else:
             raise ValueError(f"SceneNet.flags: read={read!r}: choose removals or depths")
         return flags & real.any(-1, keepdim=True) if self.gate else flags
 
-    def keep(self, tokens: Tensor, real: Tensor) -> Tensor:
-        """The actions not flagged ``(B, 5)``; all five where every one is flagged.
+    def keep(self, tokens: Tensor, real: Tensor, threshold: float = 0.5) -> Tensor:
+        """The actions not flagged at ``threshold`` (:meth:`flags`) ``(B, 5)``; all five where
+        every one is flagged.
 
         :raises RuntimeError: the part has not been fitted.
         """
@@ -345,7 +353,7 @@ class SceneNet(nn.Module):
                 "the veto head's scene part is not fitted: fit it with "
                 "sb3_mafcoa.scene.fit_scene (python -m sb3_mafcoa scene) before acting"
             )
-        kept = ~self.flags(tokens, real)
+        kept = ~self.flags(tokens, real, threshold=threshold)
         return torch.where(kept.any(-1, keepdim=True), kept, torch.ones_like(kept))
 
 

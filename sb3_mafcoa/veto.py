@@ -517,6 +517,7 @@ def add_scene_part(
     scenario: str,
     fit: SceneFit = DEFAULT_SCENE_FIT,
     log: Callable[[str], None] | None = _say,
+    threshold: float = 0.5,
 ) -> dict[str, Any]:
     """Give ``model``'s fitted veto head, which has a contact part, a fitted scene part
     (:mod:`sb3_mafcoa.scene`, fitted to the head's ``labels`` obstacle rule: its lookahead and
@@ -536,19 +537,20 @@ def add_scene_part(
     labels = policy.veto_head["labels"]
     scene = SceneNet(labels["lookahead"], width=fit.width, attention=fit.attention)
     report = fit_scene(scene.to(policy.device), config, fit, labels["margin"], log)
-    _install_scene_part(model, scene)
+    _install_scene_part(model, scene, threshold)
     return report
 
 
-def copy_scene_part(model: PPO, source: PPO, scenario: str) -> None:
+def copy_scene_part(model: PPO, source: PPO, scenario: str, threshold: float | None = None) -> None:
     """Give ``model``'s fitted veto head, which has a contact part, a copy of ``source``'s fitted
     scene part and set ``scene: true`` (as :func:`add_scene_part` does, without a fit). A scene
     part reads one agent's own state and sensed obstacles only, so one fit serves every team
     size; the two heads' obstacle rules (``labels`` lookahead and margin) must agree.
 
     :param scenario: the env ``model`` is for (checked as :func:`add_scene_part` checks it).
+    :param threshold: the copy's ``scene_threshold``; ``None``: the source head's.
     :raises ValueError: ``model`` cannot take a scene part (:func:`add_scene_part`'s checks),
-        ``source`` has no fitted one, or the rules differ.
+        ``source`` has no fitted one, the rules differ, or the threshold is outside (0, 1).
     """
     policy, other = model.policy, source.policy
     if (
@@ -560,6 +562,9 @@ def copy_scene_part(model: PPO, source: PPO, scenario: str) -> None:
     if not bool(other.veto_net.scene.fitted):
         raise ValueError("copy_scene_part: the source policy's scene part is not fitted")
     _check_scene_target(policy, "copy_scene_part")
+    if threshold is None:
+        threshold = other.veto_head["scene_threshold"]
+    _check_scene_threshold(threshold, "copy_scene_part")
     _env_config(policy, scenario, "copy_scene_part")
     rule = ("lookahead", "margin")
     mine = {k: policy.veto_head["labels"][k] for k in rule}
@@ -569,12 +574,13 @@ def copy_scene_part(model: PPO, source: PPO, scenario: str) -> None:
             f"copy_scene_part: the source's scene part is fitted to the rule {theirs}, this "
             f"head's labels are {mine}"
         )
-    _install_scene_part(model, copy.deepcopy(other.veto_net.scene).to(policy.device).eval())
+    part = copy.deepcopy(other.veto_net.scene).to(policy.device).eval()
+    _install_scene_part(model, part, threshold)
 
 
-def _install_scene_part(model: PPO, scene: SceneNet) -> None:
-    """Put the fitted ``scene`` into ``model``'s veto head and record its form in the head's
-    settings and ``model.policy_kwargs`` (so the zip rebuilds it)."""
+def _install_scene_part(model: PPO, scene: SceneNet, threshold: float) -> None:
+    """Put the fitted ``scene`` into ``model``'s veto head and record its form and
+    ``threshold`` in the head's settings and ``model.policy_kwargs`` (so the zip rebuilds it)."""
     policy = model.policy
     policy.veto_net.scene = scene
     policy.veto_head = {
@@ -582,8 +588,17 @@ def _install_scene_part(model: PPO, scene: SceneNet) -> None:
         "scene": True,
         "scene_width": scene.width,
         "scene_attention": scene.layers,
+        "scene_threshold": float(threshold),
     }
     model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
+
+
+def _check_scene_threshold(threshold: Any, caller: str) -> None:
+    """Raise unless ``threshold`` is a number in (0, 1)."""
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
+        raise ValueError(f"{caller}: threshold={threshold!r}: need a number in (0, 1)")
+    if not 0 < threshold < 1:
+        raise ValueError(f"{caller}: threshold={threshold!r}: need a number in (0, 1)")
 
 
 def _check_scene_target(policy: Any, caller: str) -> None:

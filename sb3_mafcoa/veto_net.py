@@ -33,7 +33,8 @@ act only inside the actions it keeps, all of those where they would leave none; 
 narrows the choice after that. With ``scene: true`` as well (P31), a scene part
 (:class:`~sb3_mafcoa.scene.SceneNet`, a set network over the sensed obstacles fitted on synthetic
 scenes to the labels' obstacle rule, all its depths) narrows the contact part's kept actions
-before the obstacle part's flags do.
+before the obstacle part's flags do; it flags an action where its removal probability is above
+``scene_threshold`` (P32).
 
 ``inputs`` says what it reads: ``features``, the agent's own actor features, and optionally
 (joined with ``+``, in this order) ``neighbours``, the states of the teammates it is linked to in
@@ -91,6 +92,9 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     # the scene part's per-obstacle code width and self-attention layers (sb3_mafcoa.scene)
     "scene_width": SCENE_WIDTH,
     "scene_attention": SCENE_ATTENTION,
+    # the probability above which the scene part flags an action (its removal logit above the
+    # log-odds of this; P32)
+    "scene_threshold": 0.5,
 }
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
 VETO_ENCODERS = ("mlp", "sets")
@@ -121,12 +125,11 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
     ):
         raise ValueError(f"veto_head.net_arch={arch!r}: need a list of positive integers")
     out["net_arch"] = list(arch)
-    threshold = out["threshold"]
-    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
-        raise ValueError(f"veto_head.threshold={threshold!r}: need a number in (0, 1)")
-    if not 0 < threshold < 1:
-        raise ValueError(f"veto_head.threshold={threshold!r}: need a number in (0, 1)")
-    out["threshold"] = float(threshold)
+    for key in ("threshold", "scene_threshold"):
+        value = out[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < 1:
+            raise ValueError(f"veto_head.{key}={value!r}: need a number in (0, 1)")
+        out[key] = float(value)
     members = out["members"]
     if isinstance(members, bool) or not isinstance(members, int) or members < 1:
         raise ValueError(f"veto_head.members={members!r}: need an integer >= 1")

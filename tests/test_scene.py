@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.preprocessing import preprocess_obs
 
 from envs.scenarios import make_env, scenario_config
 from sb3_mafcoa.cli import main as cli_main
@@ -291,3 +292,56 @@ def test_a_fitted_scene_part_is_copied_to_another_team_size(with_scene, tmp_path
     assert record["command"].endswith(f"--scenario obstacles-6 --scene-from {source} --out {out}")
     copied = PPO.load(out, device="cpu").policy.veto_net.scene
     assert torch.equal(copied.head[-1].weight, model.policy.veto_net.scene.head[-1].weight)
+
+
+def test_the_scene_threshold_sets_where_the_part_flags(with_scene, tmp_path, capsys):
+    model, _ = with_scene
+    net = model.policy.veto_net.scene
+    assert model.policy.veto_head["scene_threshold"] == 0.5
+    prepared, _ = draw_scenes(CONFIG, 2000, 24, 1.0, torch.Generator().manual_seed(9))
+    tokens, real = contact_tokens(prepared, 1)
+    with torch.no_grad():
+        logits = net(tokens, real)[:, -5:]
+        at_half = net.flags(tokens, real)
+        assert torch.equal(at_half, (logits > 0) & real.any(-1, keepdim=True))
+        low = net.flags(tokens, real, threshold=0.12)
+    assert torch.equal(low, (logits > np.log(0.12 / 0.88)) & real.any(-1, keepdim=True))
+    assert (low & ~at_half).any() and not (at_half & ~low).any()  # more flags, a superset
+    with pytest.raises(ValueError, match="threshold=1.0"):
+        net.flags(tokens, real, threshold=1.0)
+    for bad in (0, 1.5, True, "0.2"):
+        with pytest.raises(ValueError, match="veto_head.scene_threshold"):
+            validate_veto_head({"scene_threshold": bad})
+
+    target = PPO.load(CONTACT6, device="cpu")
+    with pytest.raises(ValueError, match="threshold=2"):
+        copy_scene_part(target, model, "obstacles-6", threshold=2)
+    copy_scene_part(target, model, "obstacles-6", threshold=0.12)
+    policy = target.policy
+    assert policy.veto_head["scene_threshold"] == 0.12
+    assert target.policy_kwargs["veto_head"]["scene_threshold"] == 0.12
+    env = make_env("obstacles-6", n_obstacles=12)
+    observations, _ = env.reset(seed=5)
+    obs, _ = policy.obs_to_tensor(stack_observations(observations, env.agents))
+    prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
+    team_tokens, team_real = contact_tokens(prepared, 6)
+    with torch.no_grad():
+        bound = narrow(
+            policy.veto_net.contact.keep(team_tokens, team_real),
+            policy.veto_net.scene.keep(team_tokens, team_real, 0.12),
+        )
+        assert torch.equal(policy.contact_keep(obs), bound)
+    loaded = saved_and_loaded(target, tmp_path / "t.zip")
+    assert loaded.policy.veto_head["scene_threshold"] == 0.12
+
+    source = tmp_path / "source.zip"
+    model.save(source)
+    out = tmp_path / "copied.zip"
+    flags = ["--scene-from", str(source), "--out", str(out)]
+    assert cli_main(["scene", str(CONTACT6), *flags, "--scene-threshold", "1.2"]) == 2
+    assert "--scene-threshold 1.2: need a number in (0, 1)" in capsys.readouterr().err
+    assert cli_main(["scene", str(CONTACT6), *flags, "--scene-threshold", "0.2"]) == 0
+    record = json.loads(out.with_suffix(".json").read_text())
+    assert record["veto_head"]["scene_threshold"] == 0.2
+    assert record["command"].endswith(f"--scene-from {source} --scene-threshold 0.2 --out {out}")
+    assert PPO.load(out, device="cpu").policy.veto_head["scene_threshold"] == 0.2
