@@ -53,6 +53,14 @@ def _observation(tokens: torch.Tensor, real: torch.Tensor) -> dict[str, torch.Te
     }
 
 
+def _copy_flags(model: PPO, tmp_path) -> tuple:
+    """``model`` saved as a ``--scene-from`` source; the source, the copy's ``--out`` path and
+    the ``scene`` command's flags for the two."""
+    source, out = tmp_path / "source.zip", tmp_path / "copied.zip"
+    model.save(source)
+    return source, out, ["--scene-from", str(source), "--out", str(out)]
+
+
 @pytest.fixture(scope="module")
 def with_scene():
     """The shipped 3-agent contact checkpoint with a scene part fitted on a few scenes."""
@@ -279,10 +287,7 @@ def test_a_fitted_scene_part_is_copied_to_another_team_size(with_scene, tmp_path
     with pytest.raises(ValueError, match="fitted to the rule"):
         copy_scene_part(other_rule, model, "obstacles-6")
 
-    source = tmp_path / "source.zip"
-    model.save(source)
-    out = tmp_path / "copied.zip"
-    flags = ["--scene-from", str(source), "--out", str(out)]
+    source, out, flags = _copy_flags(model, tmp_path)
     assert cli_main(["scene", str(CONTACT6), *flags, "--seed", "1"]) == 2
     assert "--scene-from copies a fitted scene part" in capsys.readouterr().err
     assert cli_main(["scene", str(CONTACT6), *flags]) == 0
@@ -334,10 +339,7 @@ def test_the_scene_threshold_sets_where_the_part_flags(with_scene, tmp_path, cap
     loaded = saved_and_loaded(target, tmp_path / "t.zip")
     assert loaded.policy.veto_head["scene_threshold"] == 0.12
 
-    source = tmp_path / "source.zip"
-    model.save(source)
-    out = tmp_path / "copied.zip"
-    flags = ["--scene-from", str(source), "--out", str(out)]
+    source, out, flags = _copy_flags(model, tmp_path)
     assert cli_main(["scene", str(CONTACT6), *flags, "--scene-threshold", "1.2"]) == 2
     assert "--scene-threshold 1.2: need a number in (0, 1)" in capsys.readouterr().err
     assert cli_main(["scene", str(CONTACT6), *flags, "--scene-threshold", "0.2"]) == 0
