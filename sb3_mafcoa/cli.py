@@ -876,7 +876,8 @@ def cmd_scene(args: argparse.Namespace) -> int:
             f"--scene-from {source}{at} {where}"
         )
         return _ship_or_write(args, model, command, report, ("scene_fit",) * 2, "scene part")
-    report = add_scene_part(model, scenario, fit, threshold=0.5 if threshold is None else threshold)
+    chosen = {} if threshold is None else {"threshold": threshold}
+    report = add_scene_part(model, scenario, fit, **chosen)
     command = (
         f"python -m sb3_mafcoa scene {portable(args.model)} --scenario {scenario} "
         f"--scene-samples {fit.samples} --scene-counts {' '.join(map(str, fit.counts))} "

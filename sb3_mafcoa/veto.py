@@ -54,7 +54,7 @@ from sb3_mafcoa.safety import (
     teammate_clear,
 )
 from sb3_mafcoa.scene import DEFAULT_SCENE_FIT, SceneFit, SceneNet, fit_scene
-from sb3_mafcoa.veto_net import VetoNet
+from sb3_mafcoa.veto_net import VETO_HEAD_DEFAULTS, VetoNet, validate_veto_head
 
 FIRST_SEED = 50000
 
@@ -517,7 +517,7 @@ def add_scene_part(
     scenario: str,
     fit: SceneFit = DEFAULT_SCENE_FIT,
     log: Callable[[str], None] | None = _say,
-    threshold: float = 0.5,
+    threshold: float = VETO_HEAD_DEFAULTS["scene_threshold"],
 ) -> dict[str, Any]:
     """Give ``model``'s fitted veto head, which has a contact part, a fitted scene part
     (:mod:`sb3_mafcoa.scene`, fitted to the head's ``labels`` obstacle rule: its lookahead and
@@ -528,11 +528,14 @@ def add_scene_part(
         part.
     :param scenario: the scenario whose env the scenes follow (its team size must be the
         policy's: the scenes do not depend on it, the check is that the model is for this env).
+    :param threshold: the head's ``scene_threshold``: the removal probability above which the
+        part flags an action.
     :raises ValueError: no fitted head, no contact part, a scene part already, a team-size
-        mismatch.
+        mismatch, a threshold outside (0, 1) (all before the fit).
     """
     policy = model.policy
     _check_scene_target(policy, "add_scene_part")
+    validate_veto_head({"scene_threshold": threshold})
     config = _env_config(policy, scenario, "add_scene_part")
     labels = policy.veto_head["labels"]
     scene = SceneNet(labels["lookahead"], width=fit.width, attention=fit.attention)
@@ -564,7 +567,7 @@ def copy_scene_part(model: PPO, source: PPO, scenario: str, threshold: float | N
     _check_scene_target(policy, "copy_scene_part")
     if threshold is None:
         threshold = other.veto_head["scene_threshold"]
-    _check_scene_threshold(threshold, "copy_scene_part")
+    validate_veto_head({"scene_threshold": threshold})
     _env_config(policy, scenario, "copy_scene_part")
     rule = ("lookahead", "margin")
     mine = {k: policy.veto_head["labels"][k] for k in rule}
@@ -591,14 +594,6 @@ def _install_scene_part(model: PPO, scene: SceneNet, threshold: float) -> None:
         "scene_threshold": float(threshold),
     }
     model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
-
-
-def _check_scene_threshold(threshold: Any, caller: str) -> None:
-    """Raise unless ``threshold`` is a number in (0, 1)."""
-    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
-        raise ValueError(f"{caller}: threshold={threshold!r}: need a number in (0, 1)")
-    if not 0 < threshold < 1:
-        raise ValueError(f"{caller}: threshold={threshold!r}: need a number in (0, 1)")
 
 
 def _check_scene_target(policy: Any, caller: str) -> None:

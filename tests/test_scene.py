@@ -206,6 +206,8 @@ def test_add_scene_part_refuses_bad_input(with_scene):
         add_scene_part(with_scene[0], "obstacles-3", SMALL, log=None)
     with pytest.raises(ValueError, match="has 6 agents, the policy was trained for 3"):
         add_scene_part(PPO.load(CONTACT, device="cpu"), "obstacles-6", SMALL, log=None)
+    with pytest.raises(ValueError, match="veto_head.scene_threshold=1.5"):  # before any fit
+        add_scene_part(PPO.load(CONTACT, device="cpu"), "obstacles-3", SMALL, None, 1.5)
     fresh = load_with_veto_head(SOURCE, {"contact": True, "scene": True})
     with pytest.raises(ValueError, match="fitted in two steps"):
         fit_veto_head(fresh, "obstacles-3", episodes=1, log=None)
