@@ -59,10 +59,10 @@ SCENE_ATTENTION = 1
 
 @dataclass(frozen=True)
 class SceneFit:
-    """How :func:`fit_scene` fits a scene part (the defaults are P32's run f: P31's run e, which
+    """How :func:`fit_scene` fits a scene part (the defaults are P33's run h: P31's run e, which
     is P30's run d with one attention layer and a lower weight on the deep removals, fitted for
-    12 epochs instead of 6; e underfits, flagging as few deep removals on its own rows as on
-    fresh ones).
+    20 epochs instead of 6; e underfits, flagging as few deep removals on its own rows as on
+    fresh ones, and P32's 12 epochs still left the loss falling).
 
     :param samples: rows kept from the drawn scenes, before the symmetric copies.
     :param counts: obstacles per scene, cycled through batch by batch (the env's 12 and more:
@@ -88,7 +88,7 @@ class SceneFit:
     copies: bool = True
     width: int = SCENE_WIDTH
     attention: int = SCENE_ATTENTION
-    epochs: int = 12
+    epochs: int = 20
     seed: int = 0
     batch_size: int = 4096
     scenes_per_draw: int = 50_000
