@@ -445,11 +445,17 @@ class VetoNet(nn.Module):
         self.fitted.fill_(False)
 
     def keep(
-        self, features: Tensor, settings: dict[str, Any], contact_keep: Tensor | None = None
+        self,
+        features: Tensor,
+        settings: dict[str, Any],
+        contact_keep: Tensor | None = None,
+        teammates: bool = True,
     ) -> Tensor:
         """The actions not flagged ``(B, N_ACTIONS)`` (all where every one is flagged); for a
         depth head, those not flagged at the largest depth that leaves one; with a contact part,
         inside ``contact_keep`` (:meth:`~sb3_mafcoa.contact.ContactNet.keep` of the same rows).
+        ``teammates=False`` leaves a two-part head's teammate part out (the choice it narrows,
+        e.g. for a probe that puts another teammate rule in its place).
 
         :raises RuntimeError: the head has not been fitted.
         :raises ValueError: a head with a contact part is given no ``contact_keep``, or one
@@ -472,4 +478,4 @@ class VetoNet(nn.Module):
             )
         if contact_keep is not None:
             keep = narrow(contact_keep, keep)
-        return keep if self.parts == 1 else narrow(keep, ~flagged[..., width:])
+        return keep if self.parts == 1 or not teammates else narrow(keep, ~flagged[..., width:])

@@ -151,6 +151,22 @@ def test_the_head_acts_inside_its_contact_part():
         validate_veto_head({"contact": "yes"})
 
 
+def test_keep_can_leave_out_the_teammate_part():
+    settings = validate_veto_head({"labels": {"teammates": "reach"}, "contact": True})
+    net = VetoNet(4, [8], parts=2, contact=True)
+    net.fitted.fill_(True)
+    with torch.no_grad():  # flags action 0 (obstacle part) and action 1 (teammate part)
+        last = net.mlp[-1]
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([5.0, -5, -5, -5, -5, -5, 5.0, -5, -5, -5]))
+    x = torch.zeros(2, 4)
+    contact = torch.tensor([[True, True, True, False, False], [True] * 5])
+    keep = net.keep(x, settings, contact, teammates=False)
+    expected = torch.tensor([[False, True, True, False, False], [False, True, True, True, True]])
+    assert torch.equal(keep, expected)  # action 1 stays: only the teammate part flags it
+    assert not net.keep(x, settings, contact)[:, 1].any()
+
+
 def test_a_contact_part_acts_in_predict_and_is_saved_and_loaded(with_contact, tmp_path):
     model, report = with_contact
     policy = model.policy

@@ -1,9 +1,10 @@
-"""P33 (forty-second session): what a better teammate part could give. Plays the shipped 6-agent scene checkpoint
-with its learned teammate part as saved (``--teammate learned``), left out (``none``), or replaced by the hand-written
-teammate rule (``hand``: :func:`sb3_mafcoa.safety.teammate_clear` with the head's ``labels``, ``--margin`` added to
-their ``teammate_margin``, ``--mode`` for their ``teammates``), combined in the head's own order (:func:`sb3_mafcoa.veto_net.narrow`, last). Everything
-before it (contact, scene and obstacle parts) is the checkpoint's. 300 episodes at 12 obstacles from each of
-``--seeds``; one JSON line per set with P18's failures by cause.
+"""P33 (forty-second session): what a better teammate part could give. Plays a 6-agent scene checkpoint (default the
+shipped one; P33's figures are P32's, ``--model logs/scene/f_6_t0.12.zip``) with its learned teammate part as saved
+(``--teammate learned``), left out (``none``), or replaced by the hand-written teammate rule (``hand``:
+:func:`sb3_mafcoa.safety.teammate_clear` with the head's ``labels``, ``--margin`` added to their ``teammate_margin``,
+``--mode`` for their ``teammates``), combined in the head's own order (:func:`sb3_mafcoa.veto_net.narrow`, last).
+Everything before it (contact, scene and obstacle parts) is the checkpoint's. 300 episodes at 12 obstacles from each
+of ``--seeds``; one JSON line per set with P18's failures by cause.
 
     python scripts/probes/p33/teammate_ceiling.py --teammate learned hand none --seeds 84000 85000 86000
 """
@@ -44,11 +45,8 @@ def with_teammate_part(
     labels = policy.veto_head["labels"]
 
     def acting_keep(self, obs, features, mask_keep=None, use_head=True):
-        net.parts = 1  # the head's keep without its teammate part
-        try:
-            keep = net.keep(self.veto_inputs(obs, features), self.veto_head, self.contact_keep(obs))
-        finally:
-            net.parts = 2
+        inputs = self.veto_inputs(obs, features)
+        keep = net.keep(inputs, self.veto_head, self.contact_keep(obs), teammates=False)
         if teammate == "none":
             return keep
         prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)

@@ -32,15 +32,16 @@ STAGES = ("contact+scene", "obstacle", "teammate")
 
 
 def stage_keeps(policy, tensors, features) -> list[torch.Tensor]:
-    """The kept actions after each stage of the head, ``(B, 5)`` each."""
-    net = policy.veto_net
+    """The kept actions after each stage of the head, ``(B, 5)`` each (the last is
+    :meth:`~sb3_mafcoa.safety.SafetyMaskMixin.acting_keep`'s: these checkpoints have no mask)."""
+    net, head = policy.veto_net, policy.veto_head
     contact = policy.contact_keep(tensors)
-    net.parts = 1
-    try:
-        before_teammate = net.keep(policy.veto_inputs(tensors, features), policy.veto_head, contact)
-    finally:
-        net.parts = 2
-    return [contact, before_teammate, policy.acting_keep(tensors, features)]
+    inputs = policy.veto_inputs(tensors, features)
+    return [
+        contact,
+        net.keep(inputs, head, contact, teammates=False),
+        net.keep(inputs, head, contact),
+    ]
 
 
 def main() -> None:
@@ -49,8 +50,13 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     policy = load_model(args.model).policy
-    if policy.veto_net is None or policy.veto_net.parts != 2 or policy.veto_net.contact is None:
-        raise SystemExit(f"{args.model} needs a two-part veto head with a contact part")
+    if (
+        policy.veto_net is None
+        or policy.veto_net.parts != 2
+        or policy.veto_net.contact is None
+        or policy.mask_acts
+    ):
+        raise SystemExit(f"{args.model} needs a two-part veto head with a contact part, no mask")
     env = make_env(args.scenario, n_obstacles=args.obstacles)
     cfg = env.config
     planner = make_expert("planner", cfg, agent_margin=0.14)
@@ -58,9 +64,8 @@ def main() -> None:
     for k in range(args.episodes):
         obs, _ = env.reset(seed=args.seed + k)
         agents = env.agents[:]
-        removed_by: list[
-            np.ndarray
-        ] = []  # per step, per agent: 0 kept, 1-3 the stage that took it out
+        # per step, per agent: 0 kept, 1-3 the stage that took the policy's argmax out
+        removed_by: list[np.ndarray] = []
         infos: dict = {}
         while env.agents:
             batch = stack_observations(obs, agents)
