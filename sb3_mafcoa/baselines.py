@@ -21,9 +21,9 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from torch import Tensor, nn
 
+from sb3_mafcoa.endgame_head import EndgameHeadMixin
 from sb3_mafcoa.extractor import check_team_space
 from sb3_mafcoa.obs_utils import agent_index, own_rows
-from sb3_mafcoa.safety import SafetyMaskMixin
 
 
 class OriginalMethodExtractor(BaseFeaturesExtractor):
@@ -87,10 +87,11 @@ class OriginalMethodExtractor(BaseFeaturesExtractor):
         return own_rows(h, index)
 
 
-class OriginalMethodPolicy(SafetyMaskMixin, MultiInputActorCriticPolicy):
+class OriginalMethodPolicy(EndgameHeadMixin, MultiInputActorCriticPolicy):
     """Actor-critic on :class:`OriginalMethodExtractor`; heads ``Linear(128,128)+ReLU`` then the
     SB3 action/value layers (marl_transfer's heads). Same arguments as SB3's policies, and
-    ``safety_mask`` (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`; off by default)."""
+    ``safety_mask`` (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`) and ``endgame_head``
+    (:class:`~sb3_mafcoa.endgame_head.EndgameHeadMixin`; off by default)."""
 
     def __init__(
         self,
@@ -125,9 +126,10 @@ class EgoExtractor(BaseFeaturesExtractor):
         return torch.cat([own, obstacles, observations["obstacle_mask"]], dim=-1)
 
 
-class IndependentPolicy(SafetyMaskMixin, MultiInputActorCriticPolicy):
+class IndependentPolicy(EndgameHeadMixin, MultiInputActorCriticPolicy):
     """Independent PPO: SB3's MLP (default ``[64, 64]``) on :class:`EgoExtractor` features;
-    ``safety_mask`` as :class:`~sb3_mafcoa.safety.SafetyMaskMixin` (off by default)."""
+    ``safety_mask`` as :class:`~sb3_mafcoa.safety.SafetyMaskMixin` and ``endgame_head`` as
+    :class:`~sb3_mafcoa.endgame_head.EndgameHeadMixin` (off by default)."""
 
     def __init__(
         self,

@@ -1,4 +1,4 @@
-"""``python -m sb3_mafcoa {main,train,evaluate,render,diagnose,table,select,plot,sweep,report,ship,shield,veto}`` (also
+"""``python -m sb3_mafcoa COMMAND``: main, train, evaluate, render, diagnose, table, select, plot, sweep, report, ship, shield, veto, contact, scene, endgame.
 
 Bad input (unknown scenario, missing or foreign checkpoint, config typo) ends with a one-line
 ``error: ...`` on stderr and exit code 2, not a traceback.
@@ -774,6 +774,58 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.set_defaults(func=cmd_scene)
+
+    from sb3_mafcoa.endgame import DEFAULT_ENDGAME_FIT as ENDGAME
+
+    p = sub.add_parser(
+        "endgame",
+        help="copy a checkpoint with an endgame head: a second actor head, acting once the "
+        "formation centre has arrived, fitted by DAgger rounds on those steps to the lattice "
+        "planner (sb3_mafcoa.endgame); everything else stays as it is",
+    )
+    _add_part_arguments(p, "MAFC-OA checkpoint zip (e.g. a shipped scene checkpoint)", "episodes")
+    p.add_argument(
+        "--endgame-rounds",
+        type=int,
+        default=ENDGAME.rounds,
+        help=f"DAgger rounds (default {ENDGAME.rounds})",
+    )
+    p.add_argument(
+        "--endgame-episodes",
+        type=int,
+        default=ENDGAME.episodes,
+        help=f"episodes played a round (default {ENDGAME.episodes})",
+    )
+    p.add_argument(
+        "--endgame-obstacles",
+        type=int,
+        default=ENDGAME.n_obstacles,
+        help=f"obstacles in them (default {ENDGAME.n_obstacles})",
+    )
+    p.add_argument(
+        "--agent-margin",
+        type=float,
+        default=ENDGAME.agent_margin,
+        help=f"the planner's agent_margin (default {ENDGAME.agent_margin})",
+    )
+    p.add_argument(
+        "--average-orders",
+        action="store_true",
+        help="average the planner's targets over its index order and the reverse",
+    )
+    p.add_argument(
+        "--symmetries",
+        action="store_true",
+        help="add each row under the square's 7 other symmetries",
+    )
+    p.add_argument(
+        "--endgame-epochs",
+        type=int,
+        default=ENDGAME.epochs,
+        help=f"passes over the rows a round (default {ENDGAME.epochs})",
+    )
+    p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
+    p.set_defaults(func=cmd_endgame)
     return parser
 
 
@@ -887,6 +939,38 @@ def cmd_scene(args: argparse.Namespace) -> int:
         f"--seed {fit.seed}{at} {where}"
     )
     return _ship_or_write(args, model, command, report, ("scene_fit",) * 2, "scene part")
+
+
+def cmd_endgame(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.endgame import EndgameFit, fit_endgame
+    from sb3_mafcoa.ship import portable
+
+    _check_destination(args, "endgame")
+    try:
+        fit = EndgameFit(
+            rounds=args.endgame_rounds,
+            episodes=args.endgame_episodes,
+            n_obstacles=args.endgame_obstacles,
+            agent_margin=args.agent_margin,
+            average_orders=args.average_orders,
+            symmetries=args.symmetries,
+            epochs=args.endgame_epochs,
+            seed=args.seed,
+        )
+    except ValueError as exc:
+        raise ConfigError(f"endgame: {exc}") from exc
+    model, scenario = _load_for_part(args)
+    report = fit_endgame(model, scenario, fit, log=lambda line: print(line, flush=True))
+    where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
+    command = (
+        f"python -m sb3_mafcoa endgame {portable(args.model)} --scenario {scenario} "
+        f"--endgame-rounds {fit.rounds} --endgame-episodes {fit.episodes} "
+        f"--endgame-obstacles {fit.n_obstacles} --agent-margin {fit.agent_margin} "
+        f"{'--average-orders ' if fit.average_orders else ''}"
+        f"{'--symmetries ' if fit.symmetries else ''}"
+        f"--endgame-epochs {fit.epochs} --seed {fit.seed} {where}"
+    )
+    return _ship_or_write(args, model, command, report, ("endgame_fit",) * 2, "endgame head")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -11,8 +11,8 @@ from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import Tensor, nn
 
+from sb3_mafcoa.endgame_head import EndgameHeadMixin
 from sb3_mafcoa.extractor import MAFCOAExtractor
-from sb3_mafcoa.safety import SafetyMaskMixin
 
 
 def _mlp(
@@ -59,7 +59,7 @@ class ActorCriticSplit(nn.Module):
         return self.value_net(features)
 
 
-class MAFCOAPolicy(SafetyMaskMixin, MultiInputActorCriticPolicy):
+class MAFCOAPolicy(EndgameHeadMixin, MultiInputActorCriticPolicy):
     """Actor-critic policy of MAFC-OA: :class:`MAFCOAExtractor` then :class:`ActorCriticSplit`.
 
     One set of weights serves every agent (parameter sharing): each vec-env row is one agent.
@@ -75,7 +75,8 @@ class MAFCOAPolicy(SafetyMaskMixin, MultiInputActorCriticPolicy):
     :param features_extractor_class: the extractor (must expose ``actor_dim``).
     :param features_extractor_kwargs: keywords of the extractor.
     :param kwargs: ``safety_mask``, ``mask_loss_coef`` and ``veto_head``
-        (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`; all off by default) and the rest of
+        (:class:`~sb3_mafcoa.safety.SafetyMaskMixin`), ``endgame_head``
+        (:class:`~sb3_mafcoa.endgame_head.EndgameHeadMixin`; all off by default) and the rest of
         :class:`~stable_baselines3.common.policies.ActorCriticPolicy`.
     """
 
@@ -129,8 +130,9 @@ class MAFCOAPolicy(SafetyMaskMixin, MultiInputActorCriticPolicy):
             super().set_training_mode(mode)
 
     def action_logits(self, obs: dict[str, Tensor]) -> Tensor:
-        """Per-agent action logits ``(B, 5)`` (for tests and analysis)."""
-        return self.action_net(self.actor_latent(obs))
+        """Per-agent action logits ``(B, 5)``, unrestricted (for tests and analysis)."""
+        features = self._actor_features(obs)
+        return self.actor_logits(obs, features, self.mlp_extractor.forward_actor(features))
 
     def _actor_features(self, obs: PyTorchObs) -> Tensor:
         """The actor's features ``[h_s || h_o]`` alone: ``predict`` (evaluation, DAgger's student

@@ -567,19 +567,32 @@ class SafetyMaskMixin(ActorCriticPolicy):
         """The actor head's output (SB3's ``get_distribution`` path)."""
         return self.mlp_extractor.forward_actor(self._actor_features(obs))
 
+    @property
+    def hooks_logits(self) -> bool:
+        """Whether :meth:`actor_logits` differs from SB3's ``action_net(latent_pi)`` (a subclass's
+        endgame head, :class:`~sb3_mafcoa.policies.MAFCOAPolicy`), so that SB3's own paths would
+        miss it."""
+        return False
+
+    def actor_logits(self, obs: PyTorchObs, features: Tensor, latent_pi: Tensor) -> Tensor:
+        """The unrestricted action logits ``(B, 5)`` of ``obs``, whose ``features`` and actor
+        latent are given: SB3's ``action_net(latent_pi)`` here; a subclass may route rows
+        elsewhere (:attr:`hooks_logits`)."""
+        return self.action_net(latent_pi)
+
     def get_distribution(self, obs: PyTorchObs) -> Distribution:
         features = self._actor_features(obs)
-        logits = self.action_net(self.mlp_extractor.forward_actor(features))
+        logits = self.actor_logits(obs, features, self.mlp_extractor.forward_actor(features))
         return self._distribution(logits, self.acting_keep(obs, features))
 
     def forward(
         self, obs: PyTorchObs, deterministic: bool = False
     ) -> tuple[Tensor, Tensor, Tensor]:
-        if not self.restricts_actions:
+        if not self.restricts_actions and not self.hooks_logits:
             return super().forward(obs, deterministic)
         features, latent_pi, latent_vf = self._latents(obs)
         distribution = self._distribution(
-            self.action_net(latent_pi), self.acting_keep(obs, features)
+            self.actor_logits(obs, features, latent_pi), self.acting_keep(obs, features)
         )
         actions = distribution.get_actions(deterministic=deterministic)
         log_prob = distribution.log_prob(actions)
@@ -591,11 +604,16 @@ class SafetyMaskMixin(ActorCriticPolicy):
         """SB3's ``evaluate_actions`` under the mask. With ``mask_loss_coef`` > 0 the returned
         log-probabilities carry the mask term: PPO's ``loss.backward()`` adds its gradient
         (:class:`_AddLoss`), so SB3's PPO trains it without a copy of ``PPO.train``."""
-        if not self.restricts_actions and self.mask_loss_coef == 0 and self._anchor is None:
+        if (
+            not self.restricts_actions
+            and not self.hooks_logits
+            and self.mask_loss_coef == 0
+            and self._anchor is None
+        ):
             return super().evaluate_actions(obs, actions)
         features, latent_pi, latent_vf = self._latents(obs)
         keep = self.safe_actions(obs)  # None without a mask
-        logits = self.action_net(latent_pi)
+        logits = self.actor_logits(obs, features, latent_pi)
         distribution = self._distribution(logits, self.acting_keep(obs, features, keep))
         log_prob = distribution.log_prob(actions)
         if self.mask_loss_coef > 0:
