@@ -307,10 +307,12 @@ def _ship_or_write(
     report: Any,
     keys: tuple[str, str],
     what: str,
+    detail: Any = None,
 ) -> int:
-    """The end of ``veto`` and ``contact``: ship ``model`` as ``--ship`` (its fit's figures under
-    ``keys[0]`` in the manifest entry), or write ``--out`` and a .json beside it (under
-    ``keys[1]``)."""
+    """The end of ``veto``, ``contact``, ``scene`` and ``endgame``: ship ``model`` as ``--ship`` (its
+    fit's figures under ``keys[0]`` in the manifest entry), or write ``--out`` and a .json beside it
+    (under ``keys[1]``); the line printed names ``what`` was fitted and ``detail`` (default: the
+    veto head's settings)."""
     from sb3_mafcoa.model_io import atomic_save, atomic_write_json
 
     if args.ship:
@@ -326,7 +328,7 @@ def _ship_or_write(
     atomic_write_json(record, Path(args.out).with_suffix(".json"))
     print(
         f"wrote {args.out} and {Path(args.out).with_suffix('.json')}: {args.model} with a "
-        f"fitted {what} ({model.policy.veto_head})"
+        f"fitted {what} ({model.policy.veto_head if detail is None else detail})"
     )
     return 0
 
@@ -819,6 +821,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="add each row under the square's 7 other symmetries",
     )
     p.add_argument(
+        "--keep-finished",
+        action="store_true",
+        help="label the endgame rows of finished episodes with the head's own probabilities",
+    )
+    p.add_argument(
         "--endgame-epochs",
         type=int,
         default=ENDGAME.epochs,
@@ -954,6 +961,7 @@ def cmd_endgame(args: argparse.Namespace) -> int:
             agent_margin=args.agent_margin,
             average_orders=args.average_orders,
             symmetries=args.symmetries,
+            keep_finished=args.keep_finished,
             epochs=args.endgame_epochs,
             seed=args.seed,
         )
@@ -968,9 +976,14 @@ def cmd_endgame(args: argparse.Namespace) -> int:
         f"--endgame-obstacles {fit.n_obstacles} --agent-margin {fit.agent_margin} "
         f"{'--average-orders ' if fit.average_orders else ''}"
         f"{'--symmetries ' if fit.symmetries else ''}"
+        f"{'--keep-finished ' if fit.keep_finished else ''}"
         f"--endgame-epochs {fit.epochs} --seed {fit.seed} {where}"
     )
-    return _ship_or_write(args, model, command, report, ("endgame_fit",) * 2, "endgame head")
+    rows = report["rounds"][-1]["endgame_rows"]
+    detail = f"{rows:,} endgame rows, {fit.rounds} DAgger round{'s' if fit.rounds != 1 else ''}"
+    return _ship_or_write(
+        args, model, command, report, ("endgame_fit",) * 2, "endgame head", detail
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -56,6 +56,9 @@ class EndgameFit:
         planner's ``average_orders``: the index is not in the policy's input, docs/experiments.md P14c).
     :param symmetries: add each row seen through the square's 7 other symmetries (its features computed afresh,
         its targets and regrets permuted), as the students' ``augment_symmetries`` does.
+    :param keep_finished: label the endgame rows of an episode the team finished with the endgame head's own
+        probabilities (the policy that played it; no regrets) instead of the planner's, so that the fit keeps
+        endgames that already work and learns from the others.
     :param epochs: passes over the rows a round.
     :param batch_size: rows per Adam step.
     :param learning_rate: Adam's step size.
@@ -72,6 +75,7 @@ class EndgameFit:
     regret_weight: float = 10.0
     average_orders: bool = False
     symmetries: bool = False
+    keep_finished: bool = False
     epochs: int = 10
     batch_size: int = 256
     learning_rate: float = 3e-4
@@ -88,7 +92,7 @@ class EndgameFit:
         for name in ("agent_margin", "temperature", "learning_rate"):
             if not getattr(self, name) > 0:
                 problems.append(f"{name}={getattr(self, name)}: need > 0")
-        for name in ("average_orders", "symmetries"):
+        for name in ("average_orders", "symmetries", "keep_finished"):
             if not isinstance(getattr(self, name), bool):
                 problems.append(f"{name}={getattr(self, name)!r}: need True or False")
         if self.regret_weight < 0:
@@ -112,36 +116,60 @@ def gather_rows(
 ) -> dict[str, np.ndarray]:
     """The endgame rows (:meth:`~sb3_mafcoa.endgame_head.EndgameHeadMixin.endgame_rows`) of ``fit.episodes`` episodes of
     ``scenario`` from seed ``first``, played by ``model`` (deterministic, its veto head and endgame head acting): each
-    such agent-step's actor ``features``, the planner's soft ``targets`` and clipped ``regrets``."""
+    such agent-step's actor ``features``, the planner's soft ``targets`` and clipped ``regrets`` (with
+    ``fit.keep_finished``, in an episode the team finished: the endgame head's own probabilities and no regrets)."""
     policy = model.policy
     env = make_env(scenario, n_obstacles=fit.n_obstacles)
     out: dict[str, list[np.ndarray]] = {"features": [], "targets": [], "regrets": []}
     for k in range(fit.episodes):
         obs, _ = env.reset(seed=first + k)
         agents = env.agents[:]
+        endgame: list[dict[str, np.ndarray]] = []  # the episode's endgame rows, labelled at its end
+        infos: dict = {}
         while env.agents:
             batch = stack_observations(obs, agents)
             actions, _ = model.predict(batch, deterministic=True)
             tensors, _ = policy.obs_to_tensor(batch)
             rows = policy.endgame_rows(tensors).numpy()
             if rows.any():
-                sub = {key: value[rows] for key, value in batch.items()}
-                costs = planner.target_costs(sub)  # (orders, rows, 5)
-                targets = soft_targets(costs, fit.temperature).mean(0)
-                regrets = clipped_regrets(costs).mean(0)
-                for g in range(N_SYMMETRIES if fit.symmetries else 1):
-                    g_rows = np.full(len(targets), g)
-                    seen = transform_observation(sub, g_rows) if g else sub
-                    with torch.no_grad():
-                        features = policy._actor_features(policy.obs_to_tensor(seen)[0])
-                    out["features"].append(policy.endgame_input(features).numpy())
-                    out["targets"].append(transform_action_values(targets, g_rows))
-                    out["regrets"].append(transform_action_values(regrets, g_rows))
-            obs, _, _, _, _ = env.step({a: int(actions[i]) for i, a in enumerate(agents)})
+                endgame.append({key: value[rows] for key, value in batch.items()})
+            obs, _, _, _, infos = env.step({a: int(actions[i]) for i, a in enumerate(agents)})
+        finished = bool(infos[agents[0]]["success"])
+        for sub in endgame:
+            for key, value in _labelled(
+                policy, planner, fit, sub, finished and fit.keep_finished
+            ).items():
+                out[key].extend(value)
     width = getattr(policy.mlp_extractor, "actor_dim", policy.features_dim)
     empty = {"features": np.zeros((0, width), np.float32), "targets": np.zeros((0, 5), np.float32)}
     empty["regrets"] = empty["targets"]
     return {key: np.concatenate(values) if values else empty[key] for key, values in out.items()}
+
+
+def _labelled(
+    policy: Any, planner: Any, fit: EndgameFit, sub: dict[str, np.ndarray], keep: bool
+) -> dict[str, list[np.ndarray]]:
+    """One step's endgame rows ``sub`` as training rows (under the 8 symmetries with ``fit.symmetries``): the
+    planner's targets and regrets, or with ``keep`` the endgame head's own probabilities and no regrets."""
+    if keep:
+        with torch.no_grad():
+            features = policy.endgame_input(policy._actor_features(policy.obs_to_tensor(sub)[0]))
+            targets = torch.softmax(policy.endgame_net(features), -1).numpy()
+        regrets = np.zeros_like(targets)
+    else:
+        costs = planner.target_costs(sub)  # (orders, rows, 5)
+        targets = soft_targets(costs, fit.temperature).mean(0)
+        regrets = clipped_regrets(costs).mean(0)
+    out: dict[str, list[np.ndarray]] = {"features": [], "targets": [], "regrets": []}
+    for g in range(N_SYMMETRIES if fit.symmetries else 1):
+        g_rows = np.full(len(targets), g)
+        seen = transform_observation(sub, g_rows) if g else sub
+        with torch.no_grad():
+            features = policy._actor_features(policy.obs_to_tensor(seen)[0])
+        out["features"].append(policy.endgame_input(features).numpy())
+        out["targets"].append(transform_action_values(targets, g_rows))
+        out["regrets"].append(transform_action_values(regrets, g_rows))
+    return out
 
 
 def fit_head(

@@ -157,7 +157,11 @@ def test_endgame_cli(tmp_path, capsys, monkeypatch):
     assert cli_main(["endgame", str(SCENE3), "--out", str(out), "--scenario", "obstacles-6"]) == 2
     assert "does not fit this env" in capsys.readouterr().err
     assert cli_main(["endgame", str(SCENE3), "--out", str(out), *small]) == 0
-    assert "endgame round 1/1" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert (
+        "endgame round 1/1" in printed
+        and "endgame head (27 endgame rows, 1 DAgger round)" in printed
+    )
     record = json.loads(out.with_suffix(".json").read_text())
     assert record["endgame_fit"]["settings"]["rounds"] == 1
     assert "--endgame-rounds 1 --endgame-episodes 2 --endgame-obstacles 12" in record["command"]
@@ -205,3 +209,25 @@ def test_the_rows_under_the_symmetries_and_both_orders():
         want = transform_action_values(steps[:, 0].reshape(15, 5), g_rows)
         np.testing.assert_allclose(steps[:, g].reshape(15, 5), want)
         assert not np.allclose(features[:, g], features[:, 0])
+
+
+def test_keep_finished_labels_a_finished_episode_with_the_head_s_own_probabilities():
+    model = PPO.load(SCENE3, device="cpu")
+    head = model.policy.attach_endgame_head()
+    with torch.no_grad():
+        for p in head.parameters():
+            p.add_(
+                0.1
+            )  # the head differs from the actor, so its own targets are its, not the actor's
+    planner = endgame.make_expert("planner", make_env("obstacles-3").config, agent_margin=0.14)
+    kept = endgame.gather_rows(
+        model, planner, "obstacles-3", EndgameFit(episodes=1, keep_finished=True), 200_001
+    )
+    labelled = endgame.gather_rows(model, planner, "obstacles-3", EndgameFit(episodes=1), 200_001)
+    assert len(kept["targets"]) == len(labelled["targets"]) > 0  # the team finishes 200001
+    np.testing.assert_array_equal(kept["features"], labelled["features"])
+    with torch.no_grad():
+        own = torch.softmax(head(torch.as_tensor(kept["features"])), -1).numpy()
+    np.testing.assert_allclose(kept["targets"], own, atol=1e-6)
+    assert (kept["regrets"] == 0).all() and (labelled["regrets"] > 0).any()
+    assert not np.allclose(kept["targets"], labelled["targets"])
