@@ -5,7 +5,8 @@ and ``action_net``) that gives the logits on :meth:`EndgameHeadMixin.endgame_row
 at its target as the agent sees it; everywhere else the actor acts as before. The head is fitted by
 :func:`sb3_mafcoa.endgame.fit_endgame` (``python -m sb3_mafcoa endgame``), not by PPO: it is built after SB3's
 ``_build``, so it is in the state dict and the zip but not in PPO's optimiser. The veto head and the safety mask
-restrict its logits as they restrict the actor's. It is a change to the paper's model.
+restrict its logits as they restrict the actor's. It is a change to the paper's model, and which head acts is a
+hand-written test of the observation (the centre has stopped), though no hand-written rule chooses an action.
 """
 
 from __future__ import annotations
