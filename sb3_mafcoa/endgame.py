@@ -44,7 +44,7 @@ EPISODES_PER_SEED = 10_000
 
 @dataclass(frozen=True)
 class EndgameFit:
-    """How :func:`fit_endgame` fits the actor on the endgame (the defaults are P34's run).
+    """How :func:`fit_endgame` fits an endgame head (the defaults are P34's shipped run, e6).
 
     :param rounds: DAgger rounds; each plays ``episodes`` episodes and fits on all rows so far.
     :param episodes: episodes played a round.
