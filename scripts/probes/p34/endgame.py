@@ -5,7 +5,10 @@ finisher choose the actions: the lattice planner (:class:`~envs.planner.LatticeP
 (its ``agent_margin``; the students' teacher used 0.14), its action taken as it is (``--finisher planner``) or the
 planner's cheapest action among those the checkpoint's veto head keeps (``planner+head``). ``policy`` is the
 checkpoint alone (the baseline). 300 episodes at 12 obstacles from each of ``--seeds``; one JSON line per set with
-P18's failures by cause.
+P18's failures by cause. :func:`centre_arrived` reads the arrival from the velocity alone, so the finisher also
+chooses each episode's first step (the centre has not moved yet); the package's endgame head
+(:meth:`~sb3_mafcoa.endgame_head.EndgameHeadMixin.endgame_rows`) leaves that step out. The figures in the docs were
+made with this version.
 
     python scripts/probes/p34/endgame.py --finisher policy planner --margin 0.14 0.02 --seeds 84000 85000 86000
 """
