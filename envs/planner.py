@@ -71,6 +71,8 @@ class LatticePlanner(LeastCostExpert):
     :param collision_cost: cost of one predicted overlap with an obstacle or a teammate.
     :param priority: the order in which the team is planned: ``"index"``, ``"nearest_first"`` or
         ``"farthest_first"`` (distance to the assigned vertex; ties by index).
+    :param distance_floor: the distance to the vertex below which a cell costs nothing (0: the plain distance;
+        e.g. half the success tolerance, so the plan aims at being inside it, not at the vertex itself).
     :param average_orders: with ``priority="index"``, :meth:`target_costs` also plans the team in
         reverse index order, so a DAgger learner's soft targets and regrets average both orders
         (docs/experiments.md, P14c). The planner's own actions (``predict``, ``action_costs``) stay
@@ -87,6 +89,7 @@ class LatticePlanner(LeastCostExpert):
         collision_cost: float = 100.0,
         priority: str = "index",
         average_orders: bool = False,
+        distance_floor: float = 0.0,
     ) -> None:
         if config.dynamics != "kinematic":
             raise ValueError(
@@ -99,7 +102,11 @@ class LatticePlanner(LeastCostExpert):
         for name, value in (("obstacle_margin", obstacle_margin), ("agent_margin", agent_margin)):
             if not value > 0:
                 raise ValueError(f"{name}={value!r}: must be > 0")
-        for name, value in (("margin_weight", margin_weight), ("collision_cost", collision_cost)):
+        for name, value in (
+            ("margin_weight", margin_weight),
+            ("collision_cost", collision_cost),
+            ("distance_floor", distance_floor),
+        ):
             if not value >= 0:
                 raise ValueError(f"{name}={value!r}: must be >= 0")
         if priority not in PRIORITIES:
@@ -119,6 +126,7 @@ class LatticePlanner(LeastCostExpert):
         self.agent_margin = agent_margin
         self.margin_weight = margin_weight
         self.collision_cost = collision_cost
+        self.distance_floor = distance_floor
         side = np.arange(-horizon, horizon + 1)
         u, v = np.meshgrid(side, side, indexing="ij")
         self._offsets = np.stack([u, v], axis=-1) * config.step_size  # (G, G, 2)
@@ -218,6 +226,8 @@ class LatticePlanner(LeastCostExpert):
         outside = (np.abs(cells) > limit + 1e-9).any(axis=-1)
         # cost of being in each cell at plan step k+1: (H, G, G)
         cost = np.linalg.norm(cells[None] - goals[:, None, None], axis=-1)
+        if self.distance_floor > 0:
+            cost = np.maximum(cost - self.distance_floor, 0.0)
         if radii.size:
             diff = cells[None, :, :, None] - obstacle_paths[:, None, None]  # (H, G, G, K, 2)
             clear = np.linalg.norm(diff, axis=-1) - radii - ra

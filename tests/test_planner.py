@@ -22,6 +22,8 @@ def test_bad_settings_are_refused():
         LatticePlanner(scenario_config("obstacles-3"), horizon=0)
     with pytest.raises(ValueError, match="obstacle_margin=0"):
         LatticePlanner(scenario_config("obstacles-3"), obstacle_margin=0)
+    with pytest.raises(ValueError, match="distance_floor=-0.1"):
+        LatticePlanner(scenario_config("obstacles-3"), distance_floor=-0.1)
     with pytest.raises(ValueError, match="unknown expert 'planer' \\(did you mean 'planner'\\?\\)"):
         make_expert("planer", scenario_config("obstacles-3"))
     assert set(EXPERTS) == {"classical", "planner"}
@@ -52,6 +54,22 @@ def test_moves_into_a_wall_cost_infinity():
     costs, _ = planner._plan(start, goals, np.zeros((h, 0, 2)), np.zeros(0), [], np.zeros((0, 2)))
     assert costs[2] == np.inf and np.isfinite(np.delete(costs, 2)).all()
     assert np.argmin(costs) == 0  # already there: stay
+
+
+def test_a_distance_floor_makes_the_cells_near_the_goal_free():
+    config = scenario_config("obstacles-3")
+    h = 4
+    start = np.array([0.0, 0.0])
+    goals = np.tile([0.06, 0.0], (h, 1))  # one move (+x) would end 0.04 from it, staying 0.06
+    empty = (np.zeros((h, 0, 2)), np.zeros(0), [], np.zeros((0, 2)))
+    plain, _ = LatticePlanner(config, horizon=h)._plan(start, goals, *empty)
+    floored, _ = LatticePlanner(config, horizon=h, distance_floor=0.07)._plan(start, goals, *empty)
+    assert (
+        np.argmin(plain) == 2 and plain[0] > plain[2]
+    )  # the plain distance still pulls to the vertex
+    assert floored[0] == floored[2] == 0.0  # inside the floor, staying and moving cost nothing
+    # -x: 0.16 away after the first step, 0.09 above the floor, and then back inside it for free
+    np.testing.assert_allclose(floored[1], 0.09)
 
 
 def test_plan_yields_to_a_teammate_path():

@@ -91,6 +91,12 @@ def main() -> None:
     ap.add_argument(
         "--margin", type=float, nargs="+", default=[0.14], help="the planner's agent_margin"
     )
+    ap.add_argument(
+        "--floor",
+        type=float,
+        default=0.0,
+        help="the planner's distance_floor (0: the plain distance)",
+    )
     ap.add_argument("--seeds", type=int, nargs="+", default=[84000, 85000, 86000])
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--obstacles", type=int, default=12)
@@ -103,13 +109,16 @@ def main() -> None:
     for finisher in args.finisher:
         for margin in args.margin if finisher != "policy" else [None]:
             planner = (
-                None if margin is None else make_expert("planner", config, agent_margin=margin)
+                None
+                if margin is None
+                else make_expert("planner", config, agent_margin=margin, distance_floor=args.floor)
             )
             for first in args.seeds:
                 player = Finisher(model, planner, head=finisher == "planner+head")
-                row = set_row(
-                    player, first, args.episodes, args.obstacles, finisher=finisher, margin=margin
-                )
+                fields = {"finisher": finisher, "margin": margin}
+                if args.floor:  # the rows made before the option existed have no such field
+                    fields["floor"] = args.floor
+                row = set_row(player, first, args.episodes, args.obstacles, **fields)
                 row["finisher_agent_steps"] = player.finished_steps
                 print(json.dumps(row), flush=True)
                 if args.out:
