@@ -33,7 +33,7 @@ from torch import nn
 
 from envs.experts import make_expert
 from envs.formation.symmetry import N_SYMMETRIES, transform_action_values, transform_observation
-from envs.scenarios import make_env
+from envs.scenarios import make_env, scenario_config
 from sb3_mafcoa.endgame_head import EndgameHeadMixin
 from sb3_mafcoa.evaluation import stack_observations
 from sb3_mafcoa.imitation import clipped_regrets, soft_targets
@@ -124,7 +124,8 @@ def gather_rows(
     for k in range(fit.episodes):
         obs, _ = env.reset(seed=first + k)
         agents = env.agents[:]
-        endgame: list[dict[str, np.ndarray]] = []  # the episode's endgame rows, labelled at its end
+        # the episode's endgame rows and their features, labelled at its end
+        endgame: list[tuple[dict[str, np.ndarray], np.ndarray]] = []
         infos: dict = {}
         while env.agents:
             batch = stack_observations(obs, agents)
@@ -132,29 +133,42 @@ def gather_rows(
             tensors, _ = policy.obs_to_tensor(batch)
             rows = policy.endgame_rows(tensors).numpy()
             if rows.any():
-                endgame.append({key: value[rows] for key, value in batch.items()})
+                sub = {key: value[rows] for key, value in batch.items()}
+                endgame.append((sub, _features(policy, sub)))
             obs, _, _, _, infos = env.step({a: int(actions[i]) for i, a in enumerate(agents)})
         finished = bool(infos[agents[0]]["success"])
-        for sub in endgame:
+        for sub, features in endgame:
             for key, value in _labelled(
-                policy, planner, fit, sub, finished and fit.keep_finished
+                policy, planner, fit, sub, features, finished and fit.keep_finished
             ).items():
                 out[key].extend(value)
-    width = getattr(policy.mlp_extractor, "actor_dim", policy.features_dim)
+    width = policy.actor_feature_dim
     empty = {"features": np.zeros((0, width), np.float32), "targets": np.zeros((0, 5), np.float32)}
     empty["regrets"] = empty["targets"]
     return {key: np.concatenate(values) if values else empty[key] for key, values in out.items()}
 
 
+def _features(policy: Any, rows: dict[str, np.ndarray]) -> np.ndarray:
+    """What the endgame head reads of the observation ``rows`` (numpy, ``(B, width)``)."""
+    with torch.no_grad():
+        features = policy._actor_features(policy.obs_to_tensor(rows)[0])
+    return policy.endgame_input(features).numpy()
+
+
 def _labelled(
-    policy: Any, planner: Any, fit: EndgameFit, sub: dict[str, np.ndarray], keep: bool
+    policy: Any,
+    planner: Any,
+    fit: EndgameFit,
+    sub: dict[str, np.ndarray],
+    features: np.ndarray,
+    keep: bool,
 ) -> dict[str, list[np.ndarray]]:
-    """One step's endgame rows ``sub`` as training rows (under the 8 symmetries with ``fit.symmetries``): the
-    planner's targets and regrets, or with ``keep`` the endgame head's own probabilities and no regrets."""
+    """One step's endgame rows ``sub`` (their head ``features`` given) as training rows (under the 8 symmetries with
+    ``fit.symmetries``): the planner's targets and regrets, or with ``keep`` the endgame head's own probabilities and
+    no regrets."""
     if keep:
         with torch.no_grad():
-            features = policy.endgame_input(policy._actor_features(policy.obs_to_tensor(sub)[0]))
-            targets = torch.softmax(policy.endgame_net(features), -1).numpy()
+            targets = torch.softmax(policy.endgame_net(torch.as_tensor(features)), -1).numpy()
         regrets = np.zeros_like(targets)
     else:
         costs = planner.target_costs(sub)  # (orders, rows, 5)
@@ -163,10 +177,9 @@ def _labelled(
     out: dict[str, list[np.ndarray]] = {"features": [], "targets": [], "regrets": []}
     for g in range(N_SYMMETRIES if fit.symmetries else 1):
         g_rows = np.full(len(targets), g)
-        seen = transform_observation(sub, g_rows) if g else sub
-        with torch.no_grad():
-            features = policy._actor_features(policy.obs_to_tensor(seen)[0])
-        out["features"].append(policy.endgame_input(features).numpy())
+        out["features"].append(
+            _features(policy, transform_observation(sub, g_rows)) if g else features
+        )
         out["targets"].append(transform_action_values(targets, g_rows))
         out["regrets"].append(transform_action_values(regrets, g_rows))
     return out
@@ -216,7 +229,7 @@ def fit_endgame(
         holds one already.
     """
     policy = model.policy
-    config = make_env(scenario).config
+    config = scenario_config(scenario)
     n_agents = model.observation_space["team_obs"].shape[0]
     if n_agents != config.n_agents:
         raise ValueError(

@@ -81,9 +81,8 @@ class EndgameHeadMixin(SafetyMaskMixin):
 
     def endgame_input(self, features: Tensor) -> Tensor:
         """What the actor's layers (and the endgame head) read of ``features``: the leading
-        ``mlp_extractor.actor_dim`` columns where the actor reads a part (MAFC-OA), else all."""
-        width = getattr(self.mlp_extractor, "actor_dim", None)
-        return features if width is None else features[..., :width]
+        :attr:`~sb3_mafcoa.safety.SafetyMaskMixin.actor_feature_dim` columns."""
+        return features[..., : self.actor_feature_dim]
 
     @property
     def hooks_logits(self) -> bool:

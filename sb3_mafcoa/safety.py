@@ -466,10 +466,15 @@ class SafetyMaskMixin(ActorCriticPolicy):
         return data
 
     @property
-    def veto_feature_dim(self) -> int:
-        """Width of the features the veto head reads: the actor's (``mlp_extractor.actor_dim``
-        where the actor reads a leading part of the features, as in MAFC-OA), else all."""
+    def actor_feature_dim(self) -> int:
+        """Width of the features the actor's layers read: ``mlp_extractor.actor_dim`` where the
+        actor reads a leading part of the features (as in MAFC-OA), else all."""
         return int(getattr(self.mlp_extractor, "actor_dim", self.features_dim))
+
+    @property
+    def veto_feature_dim(self) -> int:
+        """Width of the features the veto head reads: the actor's (:attr:`actor_feature_dim`)."""
+        return self.actor_feature_dim
 
     @property
     def veto_input_dim(self) -> int:
@@ -570,8 +575,8 @@ class SafetyMaskMixin(ActorCriticPolicy):
     @property
     def hooks_logits(self) -> bool:
         """Whether :meth:`actor_logits` differs from SB3's ``action_net(latent_pi)`` (a subclass's
-        endgame head, :class:`~sb3_mafcoa.policies.MAFCOAPolicy`), so that SB3's own paths would
-        miss it."""
+        endgame head, :class:`~sb3_mafcoa.endgame_head.EndgameHeadMixin`), so that SB3's own paths
+        would miss it."""
         return False
 
     def actor_logits(self, obs: PyTorchObs, features: Tensor, latent_pi: Tensor) -> Tensor:

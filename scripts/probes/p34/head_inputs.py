@@ -48,11 +48,7 @@ def gather(model: PPO, planner, first: int, episodes: int) -> dict[str, np.ndarr
             batch = stack_observations(obs, agents)
             actions, _ = model.predict(batch, deterministic=True)
             tensors, _ = policy.obs_to_tensor(batch)
-            rows = policy.endgame_rows(tensors).numpy() if policy.endgame_head else None
-            if rows is None:
-                velocity = batch["team_obs"][np.arange(len(agents)), batch["agent_index"], 6:8]
-                moved = batch["team_actions"].reshape(len(agents), -1).any(-1)
-                rows = ~np.any(velocity != 0, axis=-1) & moved
+            rows = policy.endgame_rows(tensors).numpy()
             if rows.any():
                 sub = {key: value[rows] for key, value in batch.items()}
                 costs = planner.action_costs(sub)
@@ -100,6 +96,8 @@ def main() -> None:
     torch.set_num_threads(1)
     torch.manual_seed(0)
     model = PPO.load(args.model, device="cpu")
+    if not model.policy.endgame_head:  # an unfitted one acts as the actor and gives the rows' gate
+        model.policy.attach_endgame_head()
     planner = make_expert("planner", make_env("obstacles-6").config, agent_margin=0.14)
     rows = gather(model, planner, args.seed, args.episodes)
     train = rows["episode"] < int(0.8 * args.episodes)
