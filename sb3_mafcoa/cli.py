@@ -1,4 +1,4 @@
-"""``python -m sb3_mafcoa COMMAND``: main, train, evaluate, render, diagnose, table, select, plot, sweep, report, ship, shield, veto, contact, scene, endgame.
+"""``python -m sb3_mafcoa COMMAND``: main, train, evaluate, render, diagnose, table, select, plot, sweep, report, ship, shield, veto, contact, spacing, scene, endgame.
 
 Bad input (unknown scenario, missing or foreign checkpoint, config typo) ends with a one-line
 ``error: ...`` on stderr and exit code 2, not a traceback.
@@ -309,7 +309,7 @@ def _ship_or_write(
     what: str,
     detail: Any = None,
 ) -> int:
-    """The end of ``veto``, ``contact``, ``scene`` and ``endgame``: ship ``model`` as ``--ship`` (its
+    """The end of ``veto``, ``contact``, ``spacing``, ``scene`` and ``endgame``: ship ``model`` as ``--ship`` (its
     fit's figures under ``keys[0]`` in the manifest entry), or write ``--out`` and a .json beside it
     (under ``keys[1]``); the line printed names ``what`` was fitted and ``detail`` (default: the
     veto head's settings)."""
@@ -381,6 +381,29 @@ def cmd_contact(args: argparse.Namespace) -> int:
         f"--contact-samples {fit.samples} --contact-epochs {fit.epochs} --seed {fit.seed} {where}"
     )
     return _ship_or_write(args, model, command, report, ("contact_fit",) * 2, "contact part")
+
+
+def cmd_spacing(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.ship import portable
+    from sb3_mafcoa.spacing import SpacingFit
+    from sb3_mafcoa.veto import add_spacing_part
+
+    _check_destination(args, "spacing")
+    try:
+        fit = SpacingFit(args.spacing_samples, args.spacing_epochs, args.seed)
+    except ValueError as exc:
+        raise ConfigError(f"spacing: --spacing-*: {exc}") from exc
+    if args.spacing_tolerance < 0:
+        raise ConfigError(f"spacing: --spacing-tolerance {args.spacing_tolerance}: need >= 0")
+    model, scenario = _load_for_part(args)
+    report = add_spacing_part(model, scenario, fit, tolerance=args.spacing_tolerance)
+    where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
+    command = (
+        f"python -m sb3_mafcoa spacing {portable(args.model)} --scenario {scenario} "
+        f"--spacing-samples {fit.samples} --spacing-epochs {fit.epochs} "
+        f"--spacing-tolerance {args.spacing_tolerance} --seed {fit.seed} {where}"
+    )
+    return _ship_or_write(args, model, command, report, ("spacing_fit",) * 2, "spacing part")
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -694,6 +717,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.set_defaults(func=cmd_contact)
 
+    from sb3_mafcoa.spacing import DEFAULT_SPACING_FIT as SPACING
+    from sb3_mafcoa.veto_net import VETO_HEAD_DEFAULTS
+
+    p = sub.add_parser(
+        "spacing",
+        help="copy a checkpoint whose veto head has a teammate part with a learned spacing part "
+        "added (sb3_mafcoa.spacing): fitted on synthetic teammate rows to each action's gap to "
+        "the linked teammates' reach, it keeps the widest actions where the teammate part flags "
+        "every one the obstacle parts kept",
+    )
+    _add_part_arguments(
+        p,
+        "checkpoint zip whose veto head has a teammate part (labels.teammates reach)",
+        "rows",
+    )
+    p.add_argument(
+        "--spacing-samples",
+        type=int,
+        default=SPACING.samples,
+        help=f"synthetic teammate rows, drawn from --seed (default {SPACING.samples:,})",
+    )
+    p.add_argument(
+        "--spacing-epochs",
+        type=int,
+        default=SPACING.epochs,
+        help=f"passes over them (default {SPACING.epochs})",
+    )
+    p.add_argument(
+        "--spacing-tolerance",
+        type=float,
+        default=VETO_HEAD_DEFAULTS["spacing_tolerance"],
+        help="keep the actions whose gap is within this many steps of the widest (default "
+        f"{VETO_HEAD_DEFAULTS['spacing_tolerance']})",
+    )
+    p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
+    p.set_defaults(func=cmd_spacing)
+
     from sb3_mafcoa.scene import DEFAULT_SCENE_FIT as SCENE
 
     p = sub.add_parser(
@@ -837,7 +897,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_part_arguments(p: argparse.ArgumentParser, model_help: str, rows: str) -> None:
-    """The arguments ``contact`` and ``scene`` share: the model, where the copy goes, the env
+    """The arguments ``contact``, ``spacing`` and ``scene`` share: the model, where the copy goes, the env
     its synthetic ``rows`` follow and their seed."""
     p.add_argument("model", help=model_help)
     p.add_argument(

@@ -53,6 +53,7 @@ from envs.least_cost import LeastCostExpert
 from envs.observations import agent_batch
 from sb3_mafcoa.contact import contact_tokens
 from sb3_mafcoa.obs_utils import agent_index, own_rows
+from sb3_mafcoa.spacing import spacing_tokens
 from sb3_mafcoa.veto_net import (
     VetoNet,
     extra_input_dim,
@@ -279,22 +280,21 @@ def safe_depths(
     return _safe_by_depth(pos, o, v, radius, reach, real, moves, lim, lookahead)
 
 
-def teammate_clear(
+def teammate_gaps(
     obs: dict[str, Tensor],
     n_agents: int,
     teammates: str = "reach",
     agent_radius: float = 0.05,
     step_size: float = 0.1,
-    teammate_margin: float = 0.0,
 ) -> Tensor:
-    """The teammate part of :func:`safe_actions` alone, ``(B, 5)`` bool: whether each action's
-    next position keeps clear of every linked teammate (predicted as ``teammates`` says,
-    ``velocity`` or ``reach``), whatever the obstacles.
+    """Each action's smallest distance ``(B, 5)`` from the agent's next position to a linked
+    teammate's predicted next position (``velocity``: its last velocity's step; ``reach``: any
+    of its five moves, clipped at the walls), ``inf`` where the agent has no link.
 
-    :raises ValueError: ``teammates`` is ``none`` (there is no teammate part).
+    :raises ValueError: ``teammates`` is ``none`` (there is no teammate prediction).
     """
     if teammates not in TEAMMATE_MODES[1:]:
-        raise ValueError(f"teammate_clear: teammates={teammates!r}: need 'velocity' or 'reach'")
+        raise ValueError(f"teammate_gaps: teammates={teammates!r}: need 'velocity' or 'reach'")
     index = agent_index(obs["agent_index"], n_agents)
     pos = own_rows(obs["team_obs"], index)[:, 0:2]
     moves = torch.as_tensor(ACTION_DIRECTIONS, dtype=pos.dtype, device=pos.device) * step_size
@@ -309,8 +309,28 @@ def teammate_clear(
     linked[torch.arange(index.shape[0], device=index.device), index] = False
     q1 = torch.clamp(pos[:, None] + moves, -lim, lim)  # (B, 5, 2)
     gap = torch.linalg.vector_norm(q1[:, :, None, None] - others[:, None], dim=-1)
-    near = (gap < 2 * agent_radius + teammate_margin).any(dim=2)  # (B, 5, N)
-    return ~(near & linked[:, None]).any(dim=-1)
+    nearest = gap.amin(dim=2)  # (B, 5, N): over the teammate's predicted positions
+    return nearest.masked_fill(~linked[:, None], float("inf")).amin(dim=-1)
+
+
+def teammate_clear(
+    obs: dict[str, Tensor],
+    n_agents: int,
+    teammates: str = "reach",
+    agent_radius: float = 0.05,
+    step_size: float = 0.1,
+    teammate_margin: float = 0.0,
+) -> Tensor:
+    """The teammate part of :func:`safe_actions` alone, ``(B, 5)`` bool: whether each action's
+    next position keeps clear of every linked teammate (predicted as ``teammates`` says,
+    ``velocity`` or ``reach``; :func:`teammate_gaps`), whatever the obstacles.
+
+    :raises ValueError: ``teammates`` is ``none`` (there is no teammate part).
+    """
+    if teammates not in TEAMMATE_MODES[1:]:
+        raise ValueError(f"teammate_clear: teammates={teammates!r}: need 'velocity' or 'reach'")
+    gap = teammate_gaps(obs, n_agents, teammates, agent_radius, step_size)
+    return gap >= 2 * agent_radius + teammate_margin
 
 
 def mask_logits(logits: Tensor, keep: Tensor) -> Tensor:
@@ -456,6 +476,7 @@ class SafetyMaskMixin(ActorCriticPolicy):
             else None,
             scene_width=self.veto_head["scene_width"],
             scene_attention=self.veto_head["scene_attention"],
+            spacing=self.veto_head["spacing"],
         ).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -532,7 +553,10 @@ class SafetyMaskMixin(ActorCriticPolicy):
         if self.veto_net is None or not use_head:
             return keep
         learned = self.veto_net.keep(
-            self.veto_inputs(obs, features), self.veto_head, self.contact_keep(obs)
+            self.veto_inputs(obs, features),
+            self.veto_head,
+            self.contact_keep(obs),
+            spacing_gap=self.spacing_gap(obs),
         )
         return learned if keep is None else narrow(keep, learned)
 
@@ -551,6 +575,17 @@ class SafetyMaskMixin(ActorCriticPolicy):
             scene = self.veto_net.scene.keep(tokens, real, self.veto_head["scene_threshold"])
             keep = narrow(keep, scene)
         return keep
+
+    def spacing_gap(self, obs: PyTorchObs) -> Tensor | None:
+        """Each action's smallest gap to a linked teammate ``(B, 5)`` as the veto head's spacing
+        part predicts it (:class:`~sb3_mafcoa.spacing.SpacingNet`), or ``None`` where it has
+        none."""
+        if self.veto_net is None or self.veto_net.spacing is None:
+            return None
+        assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
+        prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
+        n_agents = self.observation_space["team_obs"].shape[0]
+        return self.veto_net.spacing.gaps(*spacing_tokens(prepared, n_agents))
 
     def safe_actions(self, obs: PyTorchObs) -> Tensor | None:
         """The actions the mask keeps ``(B, 5)`` (also with ``acts: false``), or ``None``

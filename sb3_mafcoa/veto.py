@@ -54,6 +54,7 @@ from sb3_mafcoa.safety import (
     teammate_clear,
 )
 from sb3_mafcoa.scene import DEFAULT_SCENE_FIT, SceneFit, SceneNet, fit_scene
+from sb3_mafcoa.spacing import DEFAULT_SPACING_FIT, SpacingFit, SpacingNet, fit_spacing
 from sb3_mafcoa.veto_net import VETO_HEAD_DEFAULTS, VetoNet, validate_veto_head
 
 FIRST_SEED = 50000
@@ -407,6 +408,12 @@ def fit_veto_head(
             "scene part (contact: true), then add one (sb3_mafcoa.veto.add_scene_part, "
             "python -m sb3_mafcoa scene)"
         )
+    if policy.veto_net.spacing is not None:
+        raise ValueError(
+            "fit_veto_head: a head with spacing: true is fitted in two steps: fit it without the "
+            "spacing part, then add one (sb3_mafcoa.veto.add_spacing_part, python -m sb3_mafcoa "
+            "spacing)"
+        )
     counts = {"episodes": episodes, "round_episodes": round_episodes, "epochs": epochs}
     for name, value in counts.items():
         if value < 1:
@@ -508,6 +515,54 @@ def add_contact_part(
     report = fit_contact(contact, config, fit, log)
     policy.veto_net.contact = contact
     policy.veto_head = {**policy.veto_head, "contact": True}
+    model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
+    return report
+
+
+def add_spacing_part(
+    model: PPO,
+    scenario: str,
+    fit: SpacingFit = DEFAULT_SPACING_FIT,
+    log: Callable[[str], None] | None = _say,
+    tolerance: float = VETO_HEAD_DEFAULTS["spacing_tolerance"],
+) -> dict[str, Any]:
+    """Give ``model``'s fitted two-part veto head a fitted spacing part
+    (:mod:`sb3_mafcoa.spacing`) and set ``spacing: true`` in its settings and
+    ``model.policy_kwargs`` (so its zip holds it); the rest of the policy stays as it is. Where
+    the teammate part flags every action the obstacle parts kept, the head then keeps the widest
+    of those instead of all. Returns the fit's figures.
+
+    :param model: a PPO whose policy holds a fitted veto head with a teammate part
+        (``labels.teammates: reach``, the rule the part's gaps are measured by) and no spacing part.
+    :param scenario: the scenario whose env the synthetic rows follow (its team size must be the
+        policy's: the rows do not depend on it, the check is that the model is for this env).
+    :param tolerance: the head's ``spacing_tolerance``: the actions whose gap is within this many
+        steps of the widest are kept.
+    :raises ValueError: no fitted head, no ``reach`` teammate part, a spacing part already, a
+        team-size mismatch, a negative tolerance (all before the fit).
+    """
+    validate_veto_head({"spacing_tolerance": tolerance})
+    policy = model.policy
+    if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
+        raise ValueError(
+            "add_spacing_part: the policy has no veto head; fit one with a teammate part first "
+            "(python -m sb3_mafcoa veto --set labels.teammates=reach)"
+        )
+    if not bool(policy.veto_net.fitted):
+        raise ValueError("add_spacing_part: the policy's veto head is not fitted; fit it first")
+    teammates = policy.veto_head["labels"]["teammates"]
+    if teammates != "reach":
+        raise ValueError(
+            f"add_spacing_part: the head's teammate labels are {teammates!r}; the spacing part "
+            "measures the gap to the teammates' reach and needs labels.teammates 'reach'"
+        )
+    if policy.veto_net.spacing is not None:
+        raise ValueError("add_spacing_part: the policy's veto head has a spacing part already")
+    config = _env_config(policy, scenario, "add_spacing_part")
+    spacing = SpacingNet().to(policy.device)
+    report = fit_spacing(spacing, config, fit, log)
+    policy.veto_net.spacing = spacing
+    policy.veto_head = {**policy.veto_head, "spacing": True, "spacing_tolerance": float(tolerance)}
     model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
     return report
 

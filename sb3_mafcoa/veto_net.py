@@ -34,7 +34,11 @@ narrows the choice after that. With ``scene: true`` as well (P31), a scene part
 (:class:`~sb3_mafcoa.scene.SceneNet`, a set network over the sensed obstacles fitted on synthetic
 scenes to the labels' obstacle rule, all its depths) narrows the contact part's kept actions
 before the obstacle part's flags do; it flags an action where its removal probability is above
-``scene_threshold`` (P32).
+``scene_threshold`` (P32). With ``spacing: true`` (P35; needs a teammate part) the head holds a
+spacing part (:class:`~sb3_mafcoa.spacing.SpacingNet`, fitted on synthetic teammate rows to each
+action's gap to the linked teammates' reach): where the teammate flags would leave no action, the
+head keeps the actions with the widest gap among those the obstacle parts kept (:func:`widest`)
+instead of dropping the teammate flags.
 
 ``inputs`` says what it reads: ``features``, the agent's own actor features, and optionally
 (joined with ``+``, in this order) ``neighbours``, the states of the teammates it is linked to in
@@ -57,6 +61,7 @@ from envs.formation.formation import N_ACTIONS
 from sb3_mafcoa.contact import ContactNet
 from sb3_mafcoa.obs_utils import agent_index, own_rows
 from sb3_mafcoa.scene import SCENE_ATTENTION, SCENE_WIDTH, SceneNet
+from sb3_mafcoa.spacing import SpacingNet
 
 VETO_INPUTS = (
     "features",
@@ -95,6 +100,12 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     # the probability above which the scene part flags an action (its removal logit above the
     # log-odds of this; P32)
     "scene_threshold": 0.5,
+    # a spacing part (sb3_mafcoa.spacing) that keeps the widest-gap actions where the teammate
+    # part flags every action the obstacle parts kept (P35)
+    "spacing": False,
+    # the spacing part keeps the actions whose gap is within this many steps of the widest (its
+    # gaps are fitted, so exact ties between actions come out as near ties; P35)
+    "spacing_tolerance": 0.05,
 }
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
 VETO_ENCODERS = ("mlp", "sets")
@@ -133,9 +144,13 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
     members = out["members"]
     if isinstance(members, bool) or not isinstance(members, int) or members < 1:
         raise ValueError(f"veto_head.members={members!r}: need an integer >= 1")
-    for key in ("depths", "contact", "scene"):
+    for key in ("depths", "contact", "scene", "spacing"):
         if not isinstance(out[key], bool):
             raise ValueError(f"veto_head.{key}={out[key]!r}: must be true or false")
+    tolerance = out["spacing_tolerance"]
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or tolerance < 0:
+        raise ValueError(f"veto_head.spacing_tolerance={tolerance!r}: need a number >= 0")
+    out["spacing_tolerance"] = float(tolerance)
     for key, least in (("scene_width", 4), ("scene_attention", 0)):
         value = out[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < least:
@@ -149,6 +164,11 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
         raise ValueError(
             "veto_head.scene=true needs contact=true: the scene part narrows the contact part's "
             "kept actions"
+        )
+    if out["spacing"] and out["labels"].get("teammates", "none") == "none":
+        raise ValueError(
+            "veto_head.spacing=true needs a teammate part (labels.teammates 'reach' or "
+            "'velocity'): the spacing part acts where the teammate part flags every action"
         )
     if out["inputs"] not in VETO_INPUTS:
         raise ValueError(f"veto_head.inputs={out['inputs']!r}: choose one of {list(VETO_INPUTS)}")
@@ -264,6 +284,17 @@ def narrow(keep: Tensor, clear: Tensor) -> Tensor:
     return torch.where(both.any(dim=-1, keepdim=True), both, keep)
 
 
+def widest(keep: Tensor, clear: Tensor, gap: Tensor, tolerance: float = 0.0) -> Tensor:
+    """``keep & clear`` where that leaves an action in a row, else the actions of ``keep`` whose
+    ``gap`` ``(B, 5)`` is within ``tolerance`` of the largest (all of ``keep`` where the gaps are
+    all ``inf``): the teammate stage of a head with a spacing part
+    (:class:`~sb3_mafcoa.spacing.SpacingNet`)."""
+    both = keep & clear
+    masked = gap.masked_fill(~keep, -float("inf"))
+    wide = keep & (masked >= masked.amax(dim=-1, keepdim=True) - tolerance)
+    return torch.where(both.any(dim=-1, keepdim=True), both, wide)
+
+
 def _mlp(in_dim: int, net_arch: list[int], out_dim: int) -> nn.Sequential:
     layers: list[nn.Module] = []
     for size in net_arch:
@@ -350,6 +381,8 @@ class VetoNet(nn.Module):
         ``None``.
     :param scene_width: the scene part's per-obstacle code width.
     :param scene_attention: the scene part's self-attention layers.
+    :param spacing: hold a spacing part (:class:`~sb3_mafcoa.spacing.SpacingNet`, ``spacing``),
+        fitted apart from the members; needs ``parts`` 2. ``False``: ``spacing`` is ``None``.
     """
 
     def __init__(
@@ -364,6 +397,7 @@ class VetoNet(nn.Module):
         scene_lookahead: int | None = None,
         scene_width: int = SCENE_WIDTH,
         scene_attention: int = SCENE_ATTENTION,
+        spacing: bool = False,
     ) -> None:
         super().__init__()
         if parts not in (1, 2):
@@ -372,6 +406,8 @@ class VetoNet(nn.Module):
             raise ValueError(f"VetoNet: members={members!r}: need at least 1")
         if depths < 1:
             raise ValueError(f"VetoNet: depths={depths!r}: need at least 1")
+        if spacing and parts != 2:
+            raise ValueError("VetoNet: a spacing part needs a teammate part (parts=2)")
         self.parts, self.depths = parts, depths
         out_dim = (depths + parts - 1) * N_ACTIONS
         self.register_buffer("mean", torch.zeros(in_dim))
@@ -396,6 +432,7 @@ class VetoNet(nn.Module):
             if scene_lookahead is None
             else SceneNet(scene_lookahead, width=scene_width, attention=scene_attention)
         )
+        self.spacing = SpacingNet() if spacing else None
 
     @property
     def members(self) -> list[nn.Module]:
@@ -450,16 +487,21 @@ class VetoNet(nn.Module):
         settings: dict[str, Any],
         contact_keep: Tensor | None = None,
         teammates: bool = True,
+        spacing_gap: Tensor | None = None,
     ) -> Tensor:
         """The actions not flagged ``(B, N_ACTIONS)`` (all where every one is flagged); for a
         depth head, those not flagged at the largest depth that leaves one; with a contact part,
         inside ``contact_keep`` (:meth:`~sb3_mafcoa.contact.ContactNet.keep` of the same rows).
         ``teammates=False`` leaves a two-part head's teammate part out (the choice it narrows,
-        e.g. for a probe that puts another teammate rule in its place).
+        e.g. for a probe that puts another teammate rule in its place). With a spacing part,
+        where the teammate flags leave no action, the kept actions of the largest
+        ``spacing_gap`` (within ``spacing_tolerance``) (:meth:`~sb3_mafcoa.spacing.SpacingNet.gaps` of the same rows) stay
+        (:func:`widest`).
 
         :raises RuntimeError: the head has not been fitted.
         :raises ValueError: a head with a contact part is given no ``contact_keep``, or one
-            without is given one.
+            without is given one; the same for a spacing part and ``spacing_gap`` (where the
+            teammate part acts).
         """
         if not bool(self.fitted):
             raise RuntimeError(
@@ -478,4 +520,13 @@ class VetoNet(nn.Module):
             )
         if contact_keep is not None:
             keep = narrow(contact_keep, keep)
-        return keep if self.parts == 1 or not teammates else narrow(keep, ~flagged[..., width:])
+        if self.parts == 1 or not teammates:
+            return keep
+        if (self.spacing is None) != (spacing_gap is None):
+            raise ValueError(
+                "VetoNet.keep: spacing_gap must be given exactly where the head has a spacing part"
+            )
+        clear = ~flagged[..., width:]
+        if spacing_gap is None:
+            return narrow(keep, clear)
+        return widest(keep, clear, spacing_gap, settings["spacing_tolerance"])

@@ -1,0 +1,243 @@
+"""The learned spacing part of a veto head (docs/experiments.md, P35).
+
+A two-part veto head's teammate part flags the actions whose next position may come within two
+agent radii of a linked teammate, wherever that teammate's five moves could take it (the
+``reach`` rule, :func:`sb3_mafcoa.safety.teammate_clear`). Where it flags every action the
+obstacle parts kept, :func:`~sb3_mafcoa.veto_net.narrow` drops it, and the agent chooses as if
+it were not there. At 6 agents every teammate contact in two 300-episode sets came at such a
+step, with both agents of the pair linked and both falling back (P35,
+``scripts/probes/p35/teammate_census.py``).
+
+The spacing part says what to keep there instead: for each action, the smallest gap between the
+agent's next position and a linked teammate's next position over that teammate's five moves
+(:func:`sb3_mafcoa.safety.teammate_gaps`), so that where the teammate part flags everything the
+head keeps the obstacle parts' actions with the largest gap (:func:`~sb3_mafcoa.veto_net.widest`),
+the actions that survive longest, as :func:`~sb3_mafcoa.safety.deepest_safe` does for obstacles.
+The gap to one teammate is a function of the agent's own position (the walls clip both moves)
+and the teammate's position relative to it alone, so one small network of that pair, its
+predictions min-pooled over the linked teammates, is exact wherever it is exact for one
+teammate. It is fitted, as the contact part is (:mod:`sb3_mafcoa.contact`), on as many rows as
+wanted without a rollout (:func:`synthetic_rows`); it reads only the agent's own state and its
+linked teammates' states, the rows the attention layers read over the same edges. No
+hand-written code runs at decision time.
+
+:func:`synthetic_rows` draws: the agent's position uniform in the arena, a teammate at a
+distance uniform up to :data:`SPACING_RANGE` in a uniform direction, kept where it lies inside
+the arena; the label is the gap in steps, clipped at :data:`GAP_CAP` (beyond it the teammate
+part does not flag the action, and which of two such actions is kept does not matter). The loop
+is written here rather than taken from a library for the contact part's reason: SB3-free
+supervised fitting of one MLP (Adam, a cosine step-size decay, a squared-error loss).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from envs.formation.formation import N_ACTIONS
+from sb3_mafcoa.obs_utils import agent_index, own_rows
+
+#: a spacing part's input per linked teammate: own position (2), the teammate's position relative
+#: to it (2)
+SPACING_INPUTS = 4
+#: hidden width of :class:`SpacingNet` (three ReLU layers)
+SPACING_WIDTH = 128
+#: the largest centre distance of a drawn teammate: two agent diameters and three steps
+SPACING_RANGE = 0.5
+#: the gap label's cap, in steps
+GAP_CAP = 3.0
+#: the rows :func:`fit_spacing` scores the fitted part on, drawn from ``seed + 1``
+HELD_OUT_ROWS = 200_000
+
+
+@dataclass(frozen=True)
+class SpacingFit:
+    """How :func:`fit_spacing` fits a spacing part.
+
+    :param samples: synthetic rows.
+    :param epochs: passes over them.
+    :param seed: the rows' draws, the initial weights and the minibatch order.
+    :param batch_size: rows per Adam step.
+    """
+
+    samples: int = 2_000_000
+    epochs: int = 20
+    seed: int = 0
+    batch_size: int = 8192
+
+    def __post_init__(self) -> None:
+        if self.samples < self.batch_size or self.epochs < 1 or self.batch_size < 1:
+            raise ValueError(
+                f"SpacingFit: samples={self.samples}, epochs={self.epochs}, "
+                f"batch_size={self.batch_size}: need epochs >= 1 and samples >= batch_size >= 1"
+            )
+
+
+#: :func:`fit_spacing`'s default settings
+DEFAULT_SPACING_FIT = SpacingFit()
+
+
+def spacing_tokens(prepared: dict[str, Tensor], n_agents: int) -> tuple[Tensor, Tensor]:
+    """Each row's teammates as a spacing part reads them, ``(B, R, 4)`` for ``R`` rows of
+    ``team_obs``: the agent's own position beside each teammate's position relative to it, and
+    ``(B, R)``, which teammates the agent is linked to in ``adjacency`` (itself left out).
+
+    :param prepared: the policy's preprocessed observation (``agent_index`` one-hot).
+    :param n_agents: rows of ``team_obs``.
+    """
+    team = prepared["team_obs"]
+    index = agent_index(prepared["agent_index"], n_agents)
+    pos = own_rows(team, index)[:, 0:2]
+    linked = own_rows(prepared["adjacency"], index) > 0.5
+    linked[torch.arange(index.shape[0], device=index.device), index] = False
+    rel = team[:, :, 0:2] - pos[:, None]
+    return torch.cat([pos[:, None].expand_as(rel), rel], dim=-1), linked
+
+
+class SpacingNet(nn.Module):
+    """Per linked teammate, five gaps in steps: the smallest distance between the agent's next
+    position under each action and the teammate's next position under any of its moves, less
+    two agent radii, capped at :data:`GAP_CAP`.
+
+    The standardisation (``mean``, ``std``) and ``fitted`` are buffers, saved with the weights.
+    """
+
+    def __init__(self, width: int = SPACING_WIDTH) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(SPACING_INPUTS))
+        self.register_buffer("std", torch.ones(SPACING_INPUTS))
+        self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
+        self.net = nn.Sequential(
+            nn.Linear(SPACING_INPUTS, width), nn.ReLU(),
+            nn.Linear(width, width), nn.ReLU(),
+            nn.Linear(width, width), nn.ReLU(),
+            nn.Linear(width, N_ACTIONS),
+        )  # fmt: skip
+
+    def forward(self, tokens: Tensor) -> Tensor:
+        """The gaps ``(..., 5)`` of raw rows ``(..., 4)``."""
+        return self.net((tokens - self.mean) / self.std)
+
+    def gaps(self, tokens: Tensor, linked: Tensor) -> Tensor:
+        """Each action's smallest gap to a linked teammate ``(B, 5)`` (``inf`` where the agent
+        has no link).
+
+        :raises RuntimeError: the part has not been fitted.
+        """
+        if not bool(self.fitted):
+            raise RuntimeError(
+                "the veto head's spacing part is not fitted: fit it with "
+                "sb3_mafcoa.spacing.fit_spacing (python -m sb3_mafcoa spacing) before acting"
+            )
+        gap = self(tokens).masked_fill(~linked[..., None], float("inf"))
+        return gap.amin(dim=1)
+
+
+def exact_gaps(tokens: Tensor, config: Any) -> Tensor:
+    """The labels of :class:`SpacingNet`: the exact gaps ``(S, 5)`` in steps of single-teammate
+    rows ``(S, 4)`` (:func:`sb3_mafcoa.safety.teammate_gaps`), capped at :data:`GAP_CAP`."""
+    from sb3_mafcoa.safety import teammate_gaps  # safety imports veto_net, which imports this
+
+    own, other = tokens[:, 0:2], tokens[:, 0:2] + tokens[:, 2:4]
+    zeros = torch.zeros(len(tokens), 2, 6)
+    obs = {
+        "team_obs": torch.cat([torch.stack([own, other], dim=1), zeros], dim=-1),
+        "agent_index": torch.tensor([[1.0, 0.0]]).expand(len(tokens), 2),
+        "adjacency": torch.ones(len(tokens), 2, 2),
+    }
+    gap = teammate_gaps(obs, 2, "reach", config.agent_radius, config.step_size)
+    return ((gap - 2 * config.agent_radius) / config.step_size).clamp(max=GAP_CAP)
+
+
+def synthetic_rows(config: Any, samples: int, generator: torch.Generator) -> tuple[Tensor, Tensor]:
+    """``samples`` single-teammate rows ``(S, 4)`` of the env of ``config`` (a
+    :class:`~envs.formation.config.FormationConfig`) and their :func:`exact_gaps` ``(S, 5)``
+    (module docstring)."""
+    lim = 1.0 - config.agent_radius
+    parts: list[Tensor] = []
+    have = 0
+    while have < samples:
+        n = samples
+        pos = (torch.rand(n, 2, generator=generator) * 2 - 1) * lim
+        distance = torch.rand(n, generator=generator) * SPACING_RANGE
+        angle = torch.rand(n, generator=generator) * 2 * math.pi
+        rel = torch.stack([distance * torch.cos(angle), distance * torch.sin(angle)], dim=-1)
+        inside = ((pos + rel).abs() <= lim).all(dim=-1)
+        parts.append(torch.cat([pos, rel], dim=-1)[inside])
+        have += int(inside.sum())
+    x = torch.cat(parts)[:samples]
+    return x, exact_gaps(x, config)
+
+
+def fit_spacing(
+    net: SpacingNet,
+    config: Any,
+    fit: SpacingFit = DEFAULT_SPACING_FIT,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Fit ``net`` from fresh weights on :func:`synthetic_rows` of the env of ``config``; sets its
+    standardisation and ``fitted``. Returns the fit's figures: the rows, and on
+    :data:`HELD_OUT_ROWS` rows drawn from ``fit.seed + 1`` the mean absolute error in steps and
+    the share of the rows with every exact gap below :data:`GAP_CAP` whose widest action
+    (predicted) is one of the exactly widest."""
+    say = log or (lambda _: None)
+    start = time.perf_counter()
+    generator = torch.Generator().manual_seed(fit.seed)
+    device = net.mean.device
+    x, y = synthetic_rows(config, fit.samples, generator)
+    x, y = x.to(device), y.to(device)
+    rng_state = torch.random.get_rng_state()
+    torch.manual_seed(fit.seed)
+    for module in net.net:
+        if isinstance(module, nn.Linear):
+            module.reset_parameters()
+    torch.random.set_rng_state(rng_state)
+    net.mean.copy_(x.mean(0))
+    net.std.copy_(x.std(0) + 1e-6)
+    net.train()
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
+    per_epoch = len(x) // fit.batch_size
+    decay = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, fit.epochs * per_epoch, 1e-5)
+    loss_fn = nn.MSELoss()
+    for epoch in range(fit.epochs):
+        order = torch.randperm(len(x), generator=generator)[: per_epoch * fit.batch_size]
+        total = 0.0
+        for index in order.to(device).reshape(per_epoch, fit.batch_size):
+            optimizer.zero_grad()
+            loss = loss_fn(net(x[index]), y[index])
+            loss.backward()
+            optimizer.step()
+            decay.step()
+            total += float(loss.detach())
+        say(f"spacing part: epoch {epoch + 1}/{fit.epochs}, loss {total / per_epoch:.6f}")
+    net.eval()
+    net.fitted.fill_(True)
+    with torch.no_grad():
+        hx, hy = synthetic_rows(config, HELD_OUT_ROWS, torch.Generator().manual_seed(fit.seed + 1))
+        predicted = net(hx.to(device)).cpu()
+    chosen = hy.gather(1, predicted.argmax(dim=1, keepdim=True)).squeeze(1)
+    near = hy.amax(dim=1) < GAP_CAP  # rows where some teammate move bounds every action
+    report = {
+        "samples": fit.samples,
+        "epochs": fit.epochs,
+        "seed": fit.seed,
+        "held_out_rows": HELD_OUT_ROWS,
+        "held_out_mae_steps": round(float((predicted - hy).abs().mean()), 5),
+        "held_out_near_rows": int(near.sum()),
+        "held_out_widest_agree": round(
+            float((chosen >= hy.amax(dim=1) - 1e-4)[near].float().mean()), 5
+        ),
+        "fit_s": round(time.perf_counter() - start, 1),
+    }
+    say(
+        f"spacing part: fitted on {fit.samples:,} synthetic rows; held out: mean error "
+        f"{report['held_out_mae_steps']} steps, widest action right on "
+        f"{report['held_out_widest_agree']:.2%} of {report['held_out_near_rows']:,} rows near a teammate, {report['fit_s']} s"
+    )
+    return report
