@@ -47,27 +47,36 @@ HELD_OUT_ROWS = 200_000
 
 
 @dataclass(frozen=True)
-class ContactFit:
-    """How :func:`fit_contact` fits a contact part.
+class SyntheticFit:
+    """How a part fitted on synthetic rows is fitted (the contact part's and the spacing part's
+    settings share this form).
 
-    :param samples: synthetic rows (P29: 4,000,000, 30 epochs: 947 of 1,000,000 held-out bits
-        wrong, 11 min on one core).
+    :param samples: synthetic rows.
     :param epochs: passes over them.
     :param seed: the rows' draws, the initial weights and the minibatch order.
     :param batch_size: rows per Adam step.
     """
 
-    samples: int = 4_000_000
-    epochs: int = 30
+    samples: int
+    epochs: int
     seed: int = 0
     batch_size: int = 8192
 
     def __post_init__(self) -> None:
         if self.samples < self.batch_size or self.epochs < 1 or self.batch_size < 1:
             raise ValueError(
-                f"ContactFit: samples={self.samples}, epochs={self.epochs}, "
+                f"{type(self).__name__}: samples={self.samples}, epochs={self.epochs}, "
                 f"batch_size={self.batch_size}: need epochs >= 1 and samples >= batch_size >= 1"
             )
+
+
+@dataclass(frozen=True)
+class ContactFit(SyntheticFit):
+    """How :func:`fit_contact` fits a contact part (:class:`SyntheticFit`'s fields; P29:
+    4,000,000 rows, 30 epochs: 947 of 1,000,000 held-out bits wrong, 11 min on one core)."""
+
+    samples: int = 4_000_000
+    epochs: int = 30
 
 
 #: :func:`fit_contact`'s default settings
@@ -166,6 +175,49 @@ def synthetic_rows(config: Any, samples: int, generator: torch.Generator) -> tup
     return x, ~kept
 
 
+def fit_on_rows(
+    net: nn.Module,
+    x: Tensor,
+    y: Tensor,
+    loss_fn: nn.Module,
+    fit: SyntheticFit,
+    generator: torch.Generator,
+    say: Callable[[str], None],
+    name: str,
+    digits: int = 5,
+) -> None:
+    """Fit a part's MLP (``net.net``, reading rows standardised by its ``mean`` and ``std``
+    buffers) from fresh weights drawn from ``fit.seed`` on rows ``x`` and targets ``y``: Adam at
+    1e-3 with a cosine decay to 1e-5, minibatches drawn from ``generator``; sets the
+    standardisation, eval mode and ``fitted``, and says each epoch's mean loss (to ``digits``
+    decimals), naming ``name``."""
+    rng_state = torch.random.get_rng_state()
+    torch.manual_seed(fit.seed)
+    for module in net.net:
+        if isinstance(module, nn.Linear):
+            module.reset_parameters()
+    torch.random.set_rng_state(rng_state)
+    net.mean.copy_(x.mean(0))
+    net.std.copy_(x.std(0) + 1e-6)
+    net.train()
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
+    per_epoch = len(x) // fit.batch_size
+    decay = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, fit.epochs * per_epoch, 1e-5)
+    for epoch in range(fit.epochs):
+        order = torch.randperm(len(x), generator=generator)[: per_epoch * fit.batch_size]
+        total = 0.0
+        for index in order.to(x.device).reshape(per_epoch, fit.batch_size):
+            optimizer.zero_grad()
+            loss = loss_fn(net(x[index]), y[index])
+            loss.backward()
+            optimizer.step()
+            decay.step()
+            total += float(loss.detach())
+        say(f"{name}: epoch {epoch + 1}/{fit.epochs}, loss {total / per_epoch:.{digits}f}")
+    net.eval()
+    net.fitted.fill_(True)
+
+
 def fit_contact(
     net: ContactNet,
     config: Any,
@@ -181,33 +233,7 @@ def fit_contact(
     device = net.mean.device
     x, removed = synthetic_rows(config, fit.samples, generator)
     x, y = x.to(device), removed.float().to(device)
-    rng_state = torch.random.get_rng_state()
-    torch.manual_seed(fit.seed)
-    for module in net.net:
-        if isinstance(module, nn.Linear):
-            module.reset_parameters()
-    torch.random.set_rng_state(rng_state)
-    net.mean.copy_(x.mean(0))
-    net.std.copy_(x.std(0) + 1e-6)
-    net.train()
-    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
-    per_epoch = len(x) // fit.batch_size
-    decay = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, fit.epochs * per_epoch, 1e-5)
-    loss_fn = nn.BCEWithLogitsLoss()
-    for epoch in range(fit.epochs):
-        order = torch.randperm(len(x), generator=generator)[: per_epoch * fit.batch_size]
-        order = order.to(device)
-        total = 0.0
-        for index in order.reshape(per_epoch, fit.batch_size):
-            optimizer.zero_grad()
-            loss = loss_fn(net(x[index]), y[index])
-            loss.backward()
-            optimizer.step()
-            decay.step()
-            total += float(loss.detach())
-        say(f"contact part: epoch {epoch + 1}/{fit.epochs}, loss {total / per_epoch:.5f}")
-    net.eval()
-    net.fitted.fill_(True)
+    fit_on_rows(net, x, y, nn.BCEWithLogitsLoss(), fit, generator, say, "contact part")
     with torch.no_grad():
         hx, hy = synthetic_rows(config, HELD_OUT_ROWS, torch.Generator().manual_seed(fit.seed + 1))
         wrong = int(((net(hx.to(device)) > 0).cpu() != hy).sum())

@@ -24,9 +24,9 @@ hand-written code runs at decision time.
 :func:`synthetic_rows` draws: the agent's position uniform in the arena, a teammate at a
 distance uniform up to :data:`SPACING_RANGE` in a uniform direction, kept where it lies inside
 the arena; the label is the gap in steps, clipped at :data:`GAP_CAP` (beyond it the teammate
-part does not flag the action, and which of two such actions is kept does not matter). The loop
-is written here rather than taken from a library for the contact part's reason: SB3-free
-supervised fitting of one MLP (Adam, a cosine step-size decay, a squared-error loss).
+part does not flag the action, and which of two such actions is kept does not matter). It is fitted
+by the contact part's loop (:func:`sb3_mafcoa.contact.fit_on_rows`, written there for its reason:
+SB3-free supervised fitting of one MLP), with a squared-error loss.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ import torch
 from torch import Tensor, nn
 
 from envs.formation.formation import N_ACTIONS
+from sb3_mafcoa.contact import SyntheticFit, fit_on_rows
 from sb3_mafcoa.obs_utils import agent_index, own_rows
 
 #: a spacing part's input per linked teammate: own position (2), the teammate's position relative
@@ -57,26 +58,12 @@ HELD_OUT_ROWS = 200_000
 
 
 @dataclass(frozen=True)
-class SpacingFit:
-    """How :func:`fit_spacing` fits a spacing part.
-
-    :param samples: synthetic rows.
-    :param epochs: passes over them.
-    :param seed: the rows' draws, the initial weights and the minibatch order.
-    :param batch_size: rows per Adam step.
-    """
+class SpacingFit(SyntheticFit):
+    """How :func:`fit_spacing` fits a spacing part (:class:`~sb3_mafcoa.contact.SyntheticFit`'s
+    fields)."""
 
     samples: int = 2_000_000
     epochs: int = 20
-    seed: int = 0
-    batch_size: int = 8192
-
-    def __post_init__(self) -> None:
-        if self.samples < self.batch_size or self.epochs < 1 or self.batch_size < 1:
-            raise ValueError(
-                f"SpacingFit: samples={self.samples}, epochs={self.epochs}, "
-                f"batch_size={self.batch_size}: need epochs >= 1 and samples >= batch_size >= 1"
-            )
 
 
 #: :func:`fit_spacing`'s default settings
@@ -192,32 +179,7 @@ def fit_spacing(
     device = net.mean.device
     x, y = synthetic_rows(config, fit.samples, generator)
     x, y = x.to(device), y.to(device)
-    rng_state = torch.random.get_rng_state()
-    torch.manual_seed(fit.seed)
-    for module in net.net:
-        if isinstance(module, nn.Linear):
-            module.reset_parameters()
-    torch.random.set_rng_state(rng_state)
-    net.mean.copy_(x.mean(0))
-    net.std.copy_(x.std(0) + 1e-6)
-    net.train()
-    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
-    per_epoch = len(x) // fit.batch_size
-    decay = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, fit.epochs * per_epoch, 1e-5)
-    loss_fn = nn.MSELoss()
-    for epoch in range(fit.epochs):
-        order = torch.randperm(len(x), generator=generator)[: per_epoch * fit.batch_size]
-        total = 0.0
-        for index in order.to(device).reshape(per_epoch, fit.batch_size):
-            optimizer.zero_grad()
-            loss = loss_fn(net(x[index]), y[index])
-            loss.backward()
-            optimizer.step()
-            decay.step()
-            total += float(loss.detach())
-        say(f"spacing part: epoch {epoch + 1}/{fit.epochs}, loss {total / per_epoch:.6f}")
-    net.eval()
-    net.fitted.fill_(True)
+    fit_on_rows(net, x, y, nn.MSELoss(), fit, generator, say, "spacing part", digits=6)
     with torch.no_grad():
         hx, hy = synthetic_rows(config, HELD_OUT_ROWS, torch.Generator().manual_seed(fit.seed + 1))
         predicted = net(hx.to(device)).cpu()
