@@ -48,7 +48,9 @@ def choose(model: PPO, batch: dict, protocol: str, tolerance: float, counts: dic
     fell = ~(before & clear).any(-1)
     prepared = preprocess_obs(obs, policy.observation_space, normalize_images=False)
     n = len(first)
-    pos = prepared["team_obs"][0, :, 0:2].numpy().astype(np.float64)  # every row holds the whole team
+    pos = (
+        prepared["team_obs"][0, :, 0:2].numpy().astype(np.float64)
+    )  # every row holds the whole team
     adjacency = prepared["adjacency"][0].numpy() > 0.5
     lim = 1.0 - r
     moves = ACTION_DIRECTIONS * step
@@ -110,7 +112,9 @@ def play(model: PPO, first_seed: int, episodes: int, protocol: str, tolerance: f
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default=SHIPPED)
-    ap.add_argument("--protocol", nargs="+", default=["none", "priority"], choices=["none", "priority"])
+    ap.add_argument(
+        "--protocol", nargs="+", default=["none", "priority"], choices=["none", "priority"]
+    )
     ap.add_argument("--tolerance", type=float, default=0.05)
     ap.add_argument("--seeds", type=int, nargs="+", default=[97000])
     ap.add_argument("--episodes", type=int, default=300)
@@ -120,8 +124,13 @@ def main() -> None:
     model = PPO.load(args.model, device="cpu")
     for protocol in args.protocol:
         for first in args.seeds:
-            row = {"model": args.model, "protocol": protocol, "seed": first, "episodes": args.episodes,
-                   **play(model, first, args.episodes, protocol, args.tolerance)}
+            row = {
+                "model": args.model,
+                "protocol": protocol,
+                "seed": first,
+                "episodes": args.episodes,
+                **play(model, first, args.episodes, protocol, args.tolerance),
+            }
             print(json.dumps(row), flush=True)
             if args.out:
                 with open(args.out, "a") as f:
