@@ -165,11 +165,6 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
             "veto_head.scene=true needs contact=true: the scene part narrows the contact part's "
             "kept actions"
         )
-    if out["spacing"] and out["labels"].get("teammates", "none") == "none":
-        raise ValueError(
-            "veto_head.spacing=true needs a teammate part (labels.teammates 'reach' or "
-            "'velocity'): the spacing part acts where the teammate part flags every action"
-        )
     if out["inputs"] not in VETO_INPUTS:
         raise ValueError(f"veto_head.inputs={out['inputs']!r}: choose one of {list(VETO_INPUTS)}")
     if out["encoder"] not in VETO_ENCODERS:
@@ -192,6 +187,12 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
         out["labels"] = {k: v for k, v in validate_safety_mask(labels).items() if k != "acts"}
     except ValueError as exc:
         raise ValueError("veto_head.labels: " + str(exc)) from exc
+    if out["spacing"] and out["labels"]["teammates"] != "reach":
+        raise ValueError(
+            "veto_head.spacing=true needs a teammate part of labels.teammates 'reach': the "
+            "spacing part acts where it flags every action, and measures the gap to the "
+            "teammates' reach"
+        )
     return out
 
 

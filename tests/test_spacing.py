@@ -192,8 +192,9 @@ def test_the_head_keeps_the_widest_where_its_teammate_part_flags_everything():
         net.keep(x, settings, contact)
     with pytest.raises(ValueError, match="spacing part needs a teammate part"):
         VetoNet(4, [8], parts=1, spacing=True)
-    with pytest.raises(ValueError, match="spacing=true needs a teammate part"):
-        validate_veto_head({"spacing": True})
+    for labels in ({}, {"labels": {"teammates": "velocity"}}):
+        with pytest.raises(ValueError, match="spacing=true needs a teammate part of"):
+            validate_veto_head({"spacing": True, **labels})
     for bad in ("yes", 1):
         with pytest.raises(ValueError, match="veto_head.spacing="):
             validate_veto_head({"labels": {"teammates": "reach"}, "spacing": bad})
