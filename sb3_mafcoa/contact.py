@@ -96,27 +96,36 @@ def contact_tokens(prepared: dict[str, Tensor], n_agents: int) -> tuple[Tensor, 
     return torch.cat([own[:, None].expand(-1, rows.shape[1], -1), rows], dim=-1), real
 
 
-class ContactNet(nn.Module):
-    """Per sensed obstacle, five logits: "this move touches this obstacle at the next step".
+class RowPart(nn.Module):
+    """A part fitted on synthetic rows (:func:`fit_on_rows`): raw rows ``(..., in_dim)``,
+    standardised, then three ReLU layers of ``width`` to five outputs, one per action.
 
     The standardisation (``mean``, ``std``) and ``fitted`` are buffers, saved with the weights.
     """
 
-    def __init__(self, width: int = CONTACT_WIDTH) -> None:
+    def __init__(self, in_dim: int, width: int) -> None:
         super().__init__()
-        self.register_buffer("mean", torch.zeros(CONTACT_INPUTS))
-        self.register_buffer("std", torch.ones(CONTACT_INPUTS))
+        self.register_buffer("mean", torch.zeros(in_dim))
+        self.register_buffer("std", torch.ones(in_dim))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
         self.net = nn.Sequential(
-            nn.Linear(CONTACT_INPUTS, width), nn.ReLU(),
+            nn.Linear(in_dim, width), nn.ReLU(),
             nn.Linear(width, width), nn.ReLU(),
             nn.Linear(width, width), nn.ReLU(),
             nn.Linear(width, N_ACTIONS),
         )  # fmt: skip
 
     def forward(self, tokens: Tensor) -> Tensor:
-        """The logits ``(..., 5)`` of raw rows ``(..., 10)``."""
+        """The outputs ``(..., 5)`` of raw rows ``(..., in_dim)``."""
         return self.net((tokens - self.mean) / self.std)
+
+
+class ContactNet(RowPart):
+    """Per sensed obstacle, five logits of raw rows ``(..., 10)``: "this move touches this
+    obstacle at the next step"."""
+
+    def __init__(self, width: int = CONTACT_WIDTH) -> None:
+        super().__init__(CONTACT_INPUTS, width)
 
     def keep(self, tokens: Tensor, real: Tensor) -> Tensor:
         """The actions no sensed obstacle's logits flag ``(B, 5)``; all five where every one is
@@ -176,7 +185,7 @@ def synthetic_rows(config: Any, samples: int, generator: torch.Generator) -> tup
 
 
 def fit_on_rows(
-    net: nn.Module,
+    net: RowPart,
     x: Tensor,
     y: Tensor,
     loss_fn: nn.Module,
@@ -186,8 +195,7 @@ def fit_on_rows(
     name: str,
     digits: int = 5,
 ) -> None:
-    """Fit a part's MLP (``net.net``, reading rows standardised by its ``mean`` and ``std``
-    buffers) from fresh weights drawn from ``fit.seed`` on rows ``x`` and targets ``y``: Adam at
+    """Fit a part's MLP from fresh weights drawn from ``fit.seed`` on rows ``x`` and targets ``y``: Adam at
     1e-3 with a cosine decay to 1e-5, minibatches drawn from ``generator``; sets the
     standardisation, eval mode and ``fitted``, and says each epoch's mean loss (to ``digits``
     decimals), naming ``name``."""

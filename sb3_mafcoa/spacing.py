@@ -40,8 +40,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from envs.formation.formation import N_ACTIONS
-from sb3_mafcoa.contact import SyntheticFit, fit_on_rows
+from sb3_mafcoa.contact import RowPart, SyntheticFit, fit_on_rows
 from sb3_mafcoa.obs_utils import agent_index, own_rows
 
 #: a spacing part's input per linked teammate: own position (2), the teammate's position relative
@@ -87,29 +86,13 @@ def spacing_tokens(prepared: dict[str, Tensor], n_agents: int) -> tuple[Tensor, 
     return torch.cat([pos[:, None].expand_as(rel), rel], dim=-1), linked
 
 
-class SpacingNet(nn.Module):
-    """Per linked teammate, five gaps in steps: the smallest distance between the agent's next
-    position under each action and the teammate's next position under any of its moves, less
-    two agent radii, capped at :data:`GAP_CAP`.
-
-    The standardisation (``mean``, ``std``) and ``fitted`` are buffers, saved with the weights.
-    """
+class SpacingNet(RowPart):
+    """Per linked teammate, five gaps in steps of raw rows ``(..., 4)``: the smallest distance
+    between the agent's next position under each action and the teammate's next position under
+    any of its moves, less two agent radii, capped at :data:`GAP_CAP`."""
 
     def __init__(self, width: int = SPACING_WIDTH) -> None:
-        super().__init__()
-        self.register_buffer("mean", torch.zeros(SPACING_INPUTS))
-        self.register_buffer("std", torch.ones(SPACING_INPUTS))
-        self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
-        self.net = nn.Sequential(
-            nn.Linear(SPACING_INPUTS, width), nn.ReLU(),
-            nn.Linear(width, width), nn.ReLU(),
-            nn.Linear(width, width), nn.ReLU(),
-            nn.Linear(width, N_ACTIONS),
-        )  # fmt: skip
-
-    def forward(self, tokens: Tensor) -> Tensor:
-        """The gaps ``(..., 5)`` of raw rows ``(..., 4)``."""
-        return self.net((tokens - self.mean) / self.std)
+        super().__init__(SPACING_INPUTS, width)
 
     def gaps(self, tokens: Tensor, linked: Tensor) -> Tensor:
         """Each action's smallest gap to a linked teammate ``(B, 5)`` (``inf`` where the agent
