@@ -1,7 +1,7 @@
 """Speed and memory figures of sb3_mafcoa, each beside a reference measured in the same run.
 
     python benchmarks/benchmark.py                 # everything
-    python benchmarks/benchmark.py --only env      # one section: env, gat, learn, scale, memory, procs, latency, shield, threads
+    python benchmarks/benchmark.py --only env      # one section: env, gat, learn, scale, memory, procs, latency, shield, round, threads
 
 Sections:
   env      formation_v0 agent-steps/s with random actions (N=3, 6; 0 and 12 obstacles), one env,
@@ -17,6 +17,9 @@ Sections:
            against the whole extractor.
   shield   a team's deterministic decision with the safety mask (sb3_mafcoa.safety) against the
            same policy without it, 12 obstacles.
+  round    a team's deterministic decision of the shipped 6-agent spacing checkpoint with its
+           second message round (sb3_mafcoa.second_round) against the same checkpoint without it,
+           over the states of seeded episodes at 12 obstacles.
   threads  seconds of one seeded evaluation (the shipped 6-agent MAFC-OA, 12 obstacles) with 1 and
            2 torch threads, alone and as two processes at once, against 1 thread alone.
 mpe2 is optional (pip install .[bench]); without it the env section says so.
@@ -399,6 +402,47 @@ def section_shield(repeats: int = 200) -> None:
         )
 
 
+def section_round(episodes: int = 3) -> None:
+    from stable_baselines3 import PPO
+
+    from sb3_mafcoa.evaluation import run_episodes_batched
+    from sb3_mafcoa.pretrained import pretrained_path
+
+    spaced = PPO.load(
+        pretrained_path("mafcoa-veto2-scene-endgame-spacing", "obstacles-6"), device="cpu"
+    )
+    rounded = PPO.load(
+        pretrained_path("mafcoa-veto2-scene-endgame-spacing-round", "obstacles-6"), device="cpu"
+    )
+    states: list[dict] = []
+
+    class Spy:
+        def predict(self, observation, deterministic=True):
+            states.append(observation)
+            return rounded.predict(observation, deterministic=deterministic)
+
+    run_episodes_batched(
+        lambda: make_env("obstacles-6", n_obstacles=12), Spy(), 7100, episodes, batch=1
+    )
+
+    def decide_all(model) -> None:
+        for state in states:
+            model.predict(state, deterministic=True)
+
+    with torch.no_grad():
+        without, with_round = _interleaved_median_ms(
+            [lambda: decide_all(spaced), lambda: decide_all(rounded)], repeats=5, warmup=1
+        )
+    print(
+        f"\n## round: a 6-agent team's deterministic decision, microseconds (median over {len(states)} "
+        f"states of {episodes} episodes at 12 obstacles)\n"
+        "| without the second round | with it | with / without |\n|---|---|---|\n"
+        f"| {without * 1e3 / len(states):,.0f} | {with_round * 1e3 / len(states):,.0f} "
+        f"| {with_round / without:.2f} |",
+        flush=True,
+    )
+
+
 _TIMED_EVALUATION = """
 import sys, time, torch
 from stable_baselines3 import PPO
@@ -443,7 +487,9 @@ def section_threads(episodes: int = 20) -> None:
         print(f"| {threads} | {copies} | {seconds:.1f} | {seconds / reference:.2f} |", flush=True)
 
 
-SECTIONS = ("env", "gat", "learn", "scale", "memory", "procs", "latency", "shield", "threads")
+SECTIONS = (
+    "env", "gat", "learn", "scale", "memory", "procs", "latency", "shield", "round", "threads"
+)  # fmt: skip
 
 
 def main() -> None:
@@ -473,6 +519,8 @@ def main() -> None:
         section_latency()
     if "shield" in chosen:
         section_shield()
+    if "round" in chosen:
+        section_round()
     if "threads" in chosen:
         section_threads()
 

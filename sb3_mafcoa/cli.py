@@ -1,4 +1,4 @@
-"""``python -m sb3_mafcoa COMMAND``: main, train, evaluate, render, diagnose, table, select, plot, sweep, report, ship, shield, veto, contact, spacing, scene, endgame.
+"""``python -m sb3_mafcoa COMMAND``: main, train, evaluate, render, diagnose, table, select, plot, sweep, report, ship, shield, veto, contact, spacing, second-round, scene, endgame.
 
 Bad input (unknown scenario, missing or foreign checkpoint, config typo) ends with a one-line
 ``error: ...`` on stderr and exit code 2, not a traceback.
@@ -309,7 +309,7 @@ def _ship_or_write(
     what: str,
     detail: Any = None,
 ) -> int:
-    """The end of ``veto``, ``contact``, ``spacing``, ``scene`` and ``endgame``: ship ``model`` as ``--ship`` (its
+    """The end of ``veto``, ``contact``, ``spacing``, ``second-round``, ``scene`` and ``endgame``: ship ``model`` as ``--ship`` (its
     fit's figures under ``keys[0]`` in the manifest entry), or write ``--out`` and a .json beside it
     (under ``keys[1]``); the line printed names ``what`` was fitted and ``detail`` (default: the
     veto head's settings)."""
@@ -404,6 +404,29 @@ def cmd_spacing(args: argparse.Namespace) -> int:
         f"--spacing-tolerance {args.spacing_tolerance} --seed {fit.seed} {where}"
     )
     return _ship_or_write(args, model, command, report, ("spacing_fit",) * 2, "spacing part")
+
+
+def cmd_second_round(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.second_round import PairFit
+    from sb3_mafcoa.ship import portable
+    from sb3_mafcoa.veto import add_second_round
+
+    _check_destination(args, "second-round")
+    try:
+        fit = PairFit(args.pair_samples, args.pair_epochs, args.seed)
+    except ValueError as exc:
+        raise ConfigError(f"second-round: --pair-*: {exc}") from exc
+    if args.passes < 1:
+        raise ConfigError(f"second-round: --passes {args.passes}: need >= 1")
+    model, scenario = _load_for_part(args)
+    report = add_second_round(model, scenario, fit, passes=args.passes)
+    where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
+    command = (
+        f"python -m sb3_mafcoa second-round {portable(args.model)} --scenario {scenario} "
+        f"--pair-samples {fit.samples} --pair-epochs {fit.epochs} --passes {args.passes} "
+        f"--seed {fit.seed} {where}"
+    )
+    return _ship_or_write(args, model, command, report, ("pair_fit",) * 2, "second round")
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -754,6 +777,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.set_defaults(func=cmd_spacing)
 
+    from sb3_mafcoa.second_round import DEFAULT_PAIR_FIT as PAIR
+
+    p = sub.add_parser(
+        "second-round",
+        help="copy a checkpoint whose veto head has a spacing part with a second message round "
+        "added (sb3_mafcoa.second_round): where the teammate part flags every action, the "
+        "agents choose again in index order knowing their linked teammates' announced moves, "
+        "by a pair part fitted on synthetic teammate rows",
+    )
+    _add_part_arguments(
+        p,
+        "checkpoint zip whose veto head has a spacing part (python -m sb3_mafcoa spacing)",
+        "rows",
+    )
+    p.add_argument(
+        "--pair-samples",
+        type=int,
+        default=PAIR.samples,
+        help=f"synthetic teammate rows, drawn from --seed (default {PAIR.samples:,})",
+    )
+    p.add_argument(
+        "--pair-epochs",
+        type=int,
+        default=PAIR.epochs,
+        help=f"passes over them (default {PAIR.epochs})",
+    )
+    p.add_argument(
+        "--passes",
+        type=int,
+        default=VETO_HEAD_DEFAULTS["second_round_passes"],
+        help="sweeps of the second round in index order; from the second on, each agent knows every "
+        f"linked teammate's move (default {VETO_HEAD_DEFAULTS['second_round_passes']})",
+    )
+    p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
+    p.set_defaults(func=cmd_second_round)
+
     from sb3_mafcoa.scene import DEFAULT_SCENE_FIT as SCENE
 
     p = sub.add_parser(
@@ -897,7 +956,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_part_arguments(p: argparse.ArgumentParser, model_help: str, rows: str) -> None:
-    """The arguments ``contact``, ``spacing`` and ``scene`` share: the model, where the copy goes, the env
+    """The arguments ``contact``, ``spacing``, ``second-round`` and ``scene`` share: the model, where the copy goes, the env
     its synthetic ``rows`` follow and their seed."""
     p.add_argument("model", help=model_help)
     p.add_argument(

@@ -98,12 +98,13 @@ def contact_tokens(prepared: dict[str, Tensor], n_agents: int) -> tuple[Tensor, 
 
 class RowPart(nn.Module):
     """A part fitted on synthetic rows (:func:`fit_on_rows`): raw rows ``(..., in_dim)``,
-    standardised, then three ReLU layers of ``width`` to five outputs, one per action.
+    standardised, then three ReLU layers of ``width`` to ``out_dim`` outputs (five: one per
+    action).
 
     The standardisation (``mean``, ``std``) and ``fitted`` are buffers, saved with the weights.
     """
 
-    def __init__(self, in_dim: int, width: int) -> None:
+    def __init__(self, in_dim: int, width: int, out_dim: int = N_ACTIONS) -> None:
         super().__init__()
         self.register_buffer("mean", torch.zeros(in_dim))
         self.register_buffer("std", torch.ones(in_dim))
@@ -112,11 +113,11 @@ class RowPart(nn.Module):
             nn.Linear(in_dim, width), nn.ReLU(),
             nn.Linear(width, width), nn.ReLU(),
             nn.Linear(width, width), nn.ReLU(),
-            nn.Linear(width, N_ACTIONS),
+            nn.Linear(width, out_dim),
         )  # fmt: skip
 
     def forward(self, tokens: Tensor) -> Tensor:
-        """The outputs ``(..., 5)`` of raw rows ``(..., in_dim)``."""
+        """The outputs ``(..., out_dim)`` of raw rows ``(..., in_dim)``."""
         return self.net((tokens - self.mean) / self.std)
 
 

@@ -52,7 +52,8 @@ from envs.formation.formation import ACTION_DIRECTIONS, DT, N_ACTIONS
 from envs.least_cost import LeastCostExpert
 from envs.observations import agent_batch
 from sb3_mafcoa.contact import contact_tokens
-from sb3_mafcoa.obs_utils import agent_index, own_rows
+from sb3_mafcoa.obs_utils import agent_index, own_rows, team_groups
+from sb3_mafcoa.second_round import second_round_keep
 from sb3_mafcoa.spacing import spacing_tokens
 from sb3_mafcoa.veto_net import (
     VetoNet,
@@ -477,6 +478,7 @@ class SafetyMaskMixin(ActorCriticPolicy):
             scene_width=self.veto_head["scene_width"],
             scene_attention=self.veto_head["scene_attention"],
             spacing=self.veto_head["spacing"],
+            second_round=self.veto_head["second_round"],
         ).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -536,6 +538,7 @@ class SafetyMaskMixin(ActorCriticPolicy):
         features: Tensor,
         mask_keep: Tensor | None = None,
         use_head: bool = True,
+        logits: Tensor | None = None,
     ) -> Tensor | None:
         """The actions the policy may take ``(B, 5)``, or ``None`` where nothing restricts it:
         the mask's (when it acts), narrowed by the veto head's (where that leaves an action).
@@ -546,19 +549,63 @@ class SafetyMaskMixin(ActorCriticPolicy):
         :param mask_keep: :meth:`safe_actions` of ``obs`` if already computed.
         :param use_head: ``False`` leaves the veto head out (its fit's first rollouts, before it
             has been fitted).
+        :param logits: the unrestricted action logits of ``obs`` (:meth:`actor_logits`); a head
+            with ``second_round`` needs them (its announced moves are the most probable kept
+            ones).
+        :raises ValueError: a head with ``second_round`` is given no ``logits``, or a batch that
+            is not whole teams in agent order.
         """
         keep = None
         if self.mask_acts:
             keep = mask_keep if mask_keep is not None else self.safe_actions(obs)
         if self.veto_net is None or not use_head:
             return keep
-        learned = self.veto_net.keep(
+        learned, before, fell = self.veto_net.keep_stages(
             self.veto_inputs(obs, features),
             self.veto_head,
             self.contact_keep(obs),
             spacing_gap=self.spacing_gap(obs),
         )
+        if self.veto_net.pair is not None:
+            learned = self._second_round(obs, learned, before, fell, logits)
         return learned if keep is None else narrow(keep, learned)
+
+    def _second_round(
+        self, obs: PyTorchObs, keep: Tensor, before: Tensor, fell: Tensor, logits: Tensor | None
+    ) -> Tensor:
+        """:func:`~sb3_mafcoa.second_round.second_round_keep` of a batch of whole teams."""
+        assert self.veto_net is not None and self.veto_net.pair is not None
+        if logits is None:
+            raise ValueError(
+                "acting_keep: the veto head has a second round, which needs the action logits "
+                "(logits=...)"
+            )
+        assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
+        prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
+        n_agents = self.observation_space["team_obs"].shape[0]
+        index = agent_index(prepared["agent_index"], n_agents)
+        shared = [prepared["team_obs"], prepared["adjacency"]]
+        if not team_groups(index, shared, n_agents):
+            raise ValueError(
+                f"the veto head's second round needs whole teams: a batch of every agent of each "
+                f"env, agent 0 to {n_agents - 1} in order, as sb3_mafcoa.evaluation and the vec "
+                f"env give them; got {index.shape[0]} rows with agent_index "
+                f"{index.tolist()[: 2 * n_agents]}"
+            )
+        if not bool(fell.any()):
+            return keep
+        tokens, linked = spacing_tokens(prepared, n_agents)
+        return second_round_keep(
+            keep,
+            before,
+            fell,
+            logits,
+            self.veto_net.pair.gaps(tokens),
+            linked,
+            n_agents,
+            self.veto_head["spacing_tolerance"],
+            self.veto_head["second_round_passes"],
+        )
 
     def contact_keep(self, obs: PyTorchObs) -> Tensor | None:
         """The actions the veto head's contact part keeps ``(B, 5)``
@@ -623,7 +670,7 @@ class SafetyMaskMixin(ActorCriticPolicy):
     def get_distribution(self, obs: PyTorchObs) -> Distribution:
         features = self._actor_features(obs)
         logits = self.actor_logits(obs, features, self.mlp_extractor.forward_actor(features))
-        return self._distribution(logits, self.acting_keep(obs, features))
+        return self._distribution(logits, self.acting_keep(obs, features, logits=logits))
 
     def forward(
         self, obs: PyTorchObs, deterministic: bool = False
@@ -631,9 +678,8 @@ class SafetyMaskMixin(ActorCriticPolicy):
         if not self.restricts_actions and not self.hooks_logits:
             return super().forward(obs, deterministic)
         features, latent_pi, latent_vf = self._latents(obs)
-        distribution = self._distribution(
-            self.actor_logits(obs, features, latent_pi), self.acting_keep(obs, features)
-        )
+        logits = self.actor_logits(obs, features, latent_pi)
+        distribution = self._distribution(logits, self.acting_keep(obs, features, logits=logits))
         actions = distribution.get_actions(deterministic=deterministic)
         log_prob = distribution.log_prob(actions)
         return actions.reshape((-1, *self.action_space.shape)), self.value_net(latent_vf), log_prob
@@ -651,6 +697,13 @@ class SafetyMaskMixin(ActorCriticPolicy):
             and self._anchor is None
         ):
             return super().evaluate_actions(obs, actions)
+        if self.veto_net is not None and self.veto_net.pair is not None:
+            raise ValueError(
+                "evaluate_actions: the veto head has a second round (veto_head.second_round), "
+                "whose keep needs whole teams in agent order; PPO's shuffled minibatches are not. "
+                "Train the checkpoint before adding the second round (python -m sb3_mafcoa "
+                "second-round), or load it without the veto head"
+            )
         features, latent_pi, latent_vf = self._latents(obs)
         keep = self.safe_actions(obs)  # None without a mask
         logits = self.actor_logits(obs, features, latent_pi)

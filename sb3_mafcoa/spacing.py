@@ -129,6 +129,14 @@ def synthetic_rows(config: Any, samples: int, generator: torch.Generator) -> tup
     """``samples`` single-teammate rows ``(S, 4)`` of the env of ``config`` (a
     :class:`~envs.formation.config.FormationConfig`) and their :func:`exact_gaps` ``(S, 5)``
     (module docstring)."""
+    x = teammate_rows(config, samples, generator)
+    return x, exact_gaps(x, config)
+
+
+def teammate_rows(config: Any, samples: int, generator: torch.Generator) -> Tensor:
+    """``samples`` single-teammate rows ``(S, 4)`` drawn as the module docstring says: the inputs
+    of :func:`synthetic_rows` (and of the second round's pair part,
+    :mod:`sb3_mafcoa.second_round`)."""
     lim = 1.0 - config.agent_radius
     parts: list[Tensor] = []
     have = 0
@@ -141,8 +149,7 @@ def synthetic_rows(config: Any, samples: int, generator: torch.Generator) -> tup
         inside = ((pos + rel).abs() <= lim).all(dim=-1)
         parts.append(torch.cat([pos, rel], dim=-1)[inside])
         have += int(inside.sum())
-    x = torch.cat(parts)[:samples]
-    return x, exact_gaps(x, config)
+    return torch.cat(parts)[:samples]
 
 
 def fit_spacing(

@@ -54,6 +54,7 @@ from sb3_mafcoa.safety import (
     teammate_clear,
 )
 from sb3_mafcoa.scene import DEFAULT_SCENE_FIT, SceneFit, SceneNet, fit_scene
+from sb3_mafcoa.second_round import DEFAULT_PAIR_FIT, PairFit, PairSpacingNet, fit_pair
 from sb3_mafcoa.spacing import DEFAULT_SPACING_FIT, SpacingFit, SpacingNet, fit_spacing
 from sb3_mafcoa.veto_net import VETO_HEAD_DEFAULTS, VetoNet, validate_veto_head
 
@@ -563,6 +564,55 @@ def add_spacing_part(
     report = fit_spacing(spacing, config, fit, log)
     policy.veto_net.spacing = spacing
     policy.veto_head = {**policy.veto_head, "spacing": True, "spacing_tolerance": float(tolerance)}
+    model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
+    return report
+
+
+def add_second_round(
+    model: PPO,
+    scenario: str,
+    fit: PairFit = DEFAULT_PAIR_FIT,
+    log: Callable[[str], None] | None = _say,
+    passes: int = VETO_HEAD_DEFAULTS["second_round_passes"],
+) -> dict[str, Any]:
+    """Give ``model``'s fitted veto head, which has a spacing part, a fitted pair part
+    (:mod:`sb3_mafcoa.second_round`) and set ``second_round: true`` in its settings and
+    ``model.policy_kwargs`` (so its zip holds it); the rest of the policy stays as it is. Where
+    it is given whole teams, the agents whose teammate part flags every action the obstacle parts
+    kept then choose again in index order, knowing their linked teammates' announced moves.
+    Returns the fit's figures. PPO does not train the result further
+    (:meth:`~sb3_mafcoa.safety.SafetyMaskMixin.evaluate_actions` refuses it).
+
+    :param model: a PPO whose policy holds a fitted veto head with a spacing part
+        (:func:`add_spacing_part`) and no second round.
+    :param scenario: the scenario whose env the synthetic rows follow (its team size must be the
+        policy's).
+    :param passes: the head's ``second_round_passes``: sweeps in index order (from the second on,
+        every linked teammate's move is announced).
+    :raises ValueError: no fitted head, no spacing part, a second round already, a team-size
+        mismatch, ``passes`` below 1 (all before the fit).
+    """
+    validate_veto_head({"second_round_passes": passes})
+    policy = model.policy
+    if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
+        raise ValueError(
+            "add_second_round: the policy has no veto head; it needs a fitted one with a spacing "
+            "part (python -m sb3_mafcoa spacing)"
+        )
+    if not bool(policy.veto_net.fitted):
+        raise ValueError("add_second_round: the policy's veto head is not fitted; fit it first")
+    if policy.veto_net.spacing is None:
+        raise ValueError(
+            "add_second_round: the policy's veto head has no spacing part; the second round "
+            "re-chooses at its rows: add one first (python -m sb3_mafcoa spacing)"
+        )
+    if policy.veto_net.pair is not None:
+        raise ValueError("add_second_round: the policy's veto head has a second round already")
+    config = _env_config(policy, scenario, "add_second_round")
+    pair = PairSpacingNet().to(policy.device)
+    report = fit_pair(pair, config, fit, log)
+    policy.veto_net.pair = pair
+    policy.veto_head = {**policy.veto_head, "second_round": True, "second_round_passes": passes}
     model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
     return report
 

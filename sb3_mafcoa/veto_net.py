@@ -38,7 +38,10 @@ before the obstacle part's flags do; it flags an action where its removal probab
 spacing part (:class:`~sb3_mafcoa.spacing.SpacingNet`, fitted on synthetic teammate rows to each
 action's gap to the linked teammates' reach): where the teammate flags would leave no action, the
 head keeps the actions with the widest gap among those the obstacle parts kept (:func:`widest`)
-instead of dropping the teammate flags.
+instead of dropping the teammate flags. With ``second_round: true`` as well (P36; needs
+``spacing``) it holds a pair part (:class:`~sb3_mafcoa.second_round.PairSpacingNet`) and, given
+whole teams, the agents that fell back choose again in index order, knowing their linked
+teammates' announced moves (:mod:`sb3_mafcoa.second_round`).
 
 ``inputs`` says what it reads: ``features``, the agent's own actor features, and optionally
 (joined with ``+``, in this order) ``neighbours``, the states of the teammates it is linked to in
@@ -61,6 +64,7 @@ from envs.formation.formation import N_ACTIONS
 from sb3_mafcoa.contact import ContactNet
 from sb3_mafcoa.obs_utils import agent_index, own_rows
 from sb3_mafcoa.scene import SCENE_ATTENTION, SCENE_WIDTH, SceneNet
+from sb3_mafcoa.second_round import PairSpacingNet
 from sb3_mafcoa.spacing import SpacingNet
 
 VETO_INPUTS = (
@@ -106,6 +110,12 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     # the spacing part keeps the actions whose gap is within this many steps of the widest (its
     # gaps are fitted, so exact ties between actions come out as near ties; P35)
     "spacing_tolerance": 0.05,
+    # where given whole teams, the agents that fell back choose again in index order, knowing
+    # their linked teammates' announced moves (sb3_mafcoa.second_round; needs spacing; P36)
+    "second_round": False,
+    # sweeps of the second round in index order; from the second on, every linked teammate's move
+    # is announced (P36)
+    "second_round_passes": 1,
 }
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
 VETO_ENCODERS = ("mlp", "sets")
@@ -144,14 +154,14 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
     members = out["members"]
     if isinstance(members, bool) or not isinstance(members, int) or members < 1:
         raise ValueError(f"veto_head.members={members!r}: need an integer >= 1")
-    for key in ("depths", "contact", "scene", "spacing"):
+    for key in ("depths", "contact", "scene", "spacing", "second_round"):
         if not isinstance(out[key], bool):
             raise ValueError(f"veto_head.{key}={out[key]!r}: must be true or false")
     tolerance = out["spacing_tolerance"]
     if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or tolerance < 0:
         raise ValueError(f"veto_head.spacing_tolerance={tolerance!r}: need a number >= 0")
     out["spacing_tolerance"] = float(tolerance)
-    for key, least in (("scene_width", 4), ("scene_attention", 0)):
+    for key, least in (("scene_width", 4), ("scene_attention", 0), ("second_round_passes", 1)):
         value = out[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < least:
             raise ValueError(f"veto_head.{key}={value!r}: need an integer >= {least}")
@@ -192,6 +202,11 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
             "veto_head.spacing=true needs a teammate part of labels.teammates 'reach': the "
             "spacing part acts where it flags every action, and measures the gap to the "
             "teammates' reach"
+        )
+    if out["second_round"] and not out["spacing"]:
+        raise ValueError(
+            "veto_head.second_round=true needs spacing=true: the second round re-chooses at the "
+            "spacing part's rows (where the teammate part flags every action)"
         )
     return out
 
@@ -384,6 +399,9 @@ class VetoNet(nn.Module):
     :param scene_attention: the scene part's self-attention layers.
     :param spacing: hold a spacing part (:class:`~sb3_mafcoa.spacing.SpacingNet`, ``spacing``),
         fitted apart from the members; needs ``parts`` 2. ``False``: ``spacing`` is ``None``.
+    :param second_round: hold a pair part (:class:`~sb3_mafcoa.second_round.PairSpacingNet`,
+        ``pair``), fitted apart from the members; needs ``spacing``. ``False``: ``pair`` is
+        ``None``.
     """
 
     def __init__(
@@ -399,6 +417,7 @@ class VetoNet(nn.Module):
         scene_width: int = SCENE_WIDTH,
         scene_attention: int = SCENE_ATTENTION,
         spacing: bool = False,
+        second_round: bool = False,
     ) -> None:
         super().__init__()
         if parts not in (1, 2):
@@ -409,6 +428,8 @@ class VetoNet(nn.Module):
             raise ValueError(f"VetoNet: depths={depths!r}: need at least 1")
         if spacing and parts != 2:
             raise ValueError("VetoNet: a spacing part needs a teammate part (parts=2)")
+        if second_round and not spacing:
+            raise ValueError("VetoNet: a second round needs a spacing part (spacing=True)")
         self.parts, self.depths = parts, depths
         out_dim = (depths + parts - 1) * N_ACTIONS
         self.register_buffer("mean", torch.zeros(in_dim))
@@ -434,6 +455,7 @@ class VetoNet(nn.Module):
             else SceneNet(scene_lookahead, width=scene_width, attention=scene_attention)
         )
         self.spacing = SpacingNet() if spacing else None
+        self.pair = PairSpacingNet() if second_round else None
 
     @property
     def members(self) -> list[nn.Module]:
@@ -496,14 +518,28 @@ class VetoNet(nn.Module):
         ``teammates=False`` leaves a two-part head's teammate part out (the choice it narrows,
         e.g. for a probe that puts another teammate rule in its place). With a spacing part,
         where the teammate flags leave no action, the kept actions of the largest
-        ``spacing_gap`` (within ``spacing_tolerance``) (:meth:`~sb3_mafcoa.spacing.SpacingNet.gaps` of the same rows) stay
-        (:func:`widest`).
+        ``spacing_gap`` (within ``spacing_tolerance``) (:meth:`~sb3_mafcoa.spacing.SpacingNet.gaps`
+        of the same rows) stay (:func:`widest`). The first of :meth:`keep_stages`.
 
         :raises RuntimeError: the head has not been fitted.
         :raises ValueError: a head with a contact part is given no ``contact_keep``, or one
             without is given one; the same for a spacing part and ``spacing_gap`` (where the
             teammate part acts).
         """
+        return self.keep_stages(features, settings, contact_keep, teammates, spacing_gap)[0]
+
+    def keep_stages(
+        self,
+        features: Tensor,
+        settings: dict[str, Any],
+        contact_keep: Tensor | None = None,
+        teammates: bool = True,
+        spacing_gap: Tensor | None = None,
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """:meth:`keep` (its arguments), the actions the obstacle parts keep before the teammate
+        part narrows them ``(B, 5)``, and the rows where the teammate part flags every one of
+        those ``(B,)`` (where it falls back; none without a teammate part or with
+        ``teammates=False``): what :func:`~sb3_mafcoa.second_round.second_round_keep` reads."""
         if not bool(self.fitted):
             raise RuntimeError(
                 "the policy's veto_head is not fitted: fit it with sb3_mafcoa.veto.fit_veto_head "
@@ -522,12 +558,13 @@ class VetoNet(nn.Module):
         if contact_keep is not None:
             keep = narrow(contact_keep, keep)
         if self.parts == 1 or not teammates:
-            return keep
+            return keep, keep, torch.zeros(keep.shape[0], dtype=torch.bool, device=keep.device)
         if (self.spacing is None) != (spacing_gap is None):
             raise ValueError(
                 "VetoNet.keep: spacing_gap must be given exactly where the head has a spacing part"
             )
         clear = ~flagged[..., width:]
+        fell = ~(keep & clear).any(dim=-1)
         if spacing_gap is None:
-            return narrow(keep, clear)
-        return widest(keep, clear, spacing_gap, settings["spacing_tolerance"])
+            return narrow(keep, clear), keep, fell
+        return widest(keep, clear, spacing_gap, settings["spacing_tolerance"]), keep, fell
