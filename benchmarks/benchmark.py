@@ -17,9 +17,9 @@ Sections:
            against the whole extractor.
   shield   a team's deterministic decision with the safety mask (sb3_mafcoa.safety) against the
            same policy without it, 12 obstacles.
-  round    a team's deterministic decision of the shipped 6-agent spacing checkpoint with its
-           second message round (sb3_mafcoa.second_round) against the same checkpoint without it,
-           over the states of seeded episodes at 12 obstacles.
+  round    a team's deterministic decision of the shipped 6-agent checkpoints with a second
+           message round (sb3_mafcoa.second_round; scope fell, and all with 2 passes) against the
+           same weights without it, over the states of seeded episodes at 12 obstacles.
   threads  seconds of one seeded evaluation (the shipped 6-agent MAFC-OA, 12 obstacles) with 1 and
            2 torch threads, alone and as two processes at once, against 1 thread alone.
 mpe2 is optional (pip install .[bench]); without it the env section says so.
@@ -408,37 +408,37 @@ def section_round(episodes: int = 3) -> None:
     from sb3_mafcoa.evaluation import run_episodes_batched
     from sb3_mafcoa.pretrained import pretrained_path
 
-    spaced = PPO.load(
-        pretrained_path("mafcoa-veto2-scene-endgame-spacing", "obstacles-6"), device="cpu"
-    )
-    rounded = PPO.load(
-        pretrained_path("mafcoa-veto2-scene-endgame-spacing-round", "obstacles-6"), device="cpu"
-    )
+    names = ("spacing", "spacing-round", "spacing-round-all")
+    models = [
+        PPO.load(pretrained_path(f"mafcoa-veto2-scene-endgame-{name}", "obstacles-6"), device="cpu")
+        for name in names
+    ]
     states: list[dict] = []
 
     class Spy:
         def predict(self, observation, deterministic=True):
             states.append(observation)
-            return rounded.predict(observation, deterministic=deterministic)
+            return models[-1].predict(observation, deterministic=deterministic)
 
-    run_episodes_batched(
-        lambda: make_env("obstacles-6", n_obstacles=12), Spy(), 7100, episodes, batch=1
-    )
+    make = lambda: make_env("obstacles-6", n_obstacles=12)  # noqa: E731
+    run_episodes_batched(make, Spy(), 7100, episodes, batch=1)
 
     def decide_all(model) -> None:
         for state in states:
             model.predict(state, deterministic=True)
 
     with torch.no_grad():
-        without, with_round = _interleaved_median_ms(
-            [lambda: decide_all(spaced), lambda: decide_all(rounded)], repeats=5, warmup=1
+        times = _interleaved_median_ms(
+            [lambda m=m: decide_all(m) for m in models], repeats=5, warmup=1
         )
+    per = [t * 1e3 / len(states) for t in times]
     print(
-        f"\n## round: a 6-agent team's deterministic decision, microseconds (median over {len(states)} "
-        f"states of {episodes} episodes at 12 obstacles)\n"
-        "| without the second round | with it | with / without |\n|---|---|---|\n"
-        f"| {without * 1e3 / len(states):,.0f} | {with_round * 1e3 / len(states):,.0f} "
-        f"| {with_round / without:.2f} |",
+        f"\n## round: a 6-agent team's deterministic decision, microseconds (median of 5 over "
+        f"{len(states)} states of {episodes} episodes at 12 obstacles, mafcoa-veto2-scene-endgame-*)\n"
+        "| spacing (no second round) | spacing-round (scope fell) | spacing-round-all (all, 2 "
+        "passes) | fell / spacing | all / spacing |\n|---|---|---|---|---|\n"
+        f"| {per[0]:,.0f} | {per[1]:,.0f} | {per[2]:,.0f} | {per[1] / per[0]:.2f} "
+        f"| {per[2] / per[0]:.2f} |",
         flush=True,
     )
 

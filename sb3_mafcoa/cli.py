@@ -419,12 +419,12 @@ def cmd_second_round(args: argparse.Namespace) -> int:
     if args.passes < 1:
         raise ConfigError(f"second-round: --passes {args.passes}: need >= 1")
     model, scenario = _load_for_part(args)
-    report = add_second_round(model, scenario, fit, passes=args.passes)
+    report = add_second_round(model, scenario, fit, passes=args.passes, scope=args.scope)
     where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
     command = (
         f"python -m sb3_mafcoa second-round {portable(args.model)} --scenario {scenario} "
         f"--pair-samples {fit.samples} --pair-epochs {fit.epochs} --passes {args.passes} "
-        f"--seed {fit.seed} {where}"
+        f"--scope {args.scope} --seed {fit.seed} {where}"
     )
     return _ship_or_write(args, model, command, report, ("pair_fit",) * 2, "second round")
 
@@ -778,6 +778,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_spacing)
 
     from sb3_mafcoa.second_round import DEFAULT_PAIR_FIT as PAIR
+    from sb3_mafcoa.veto_net import SECOND_ROUND_SCOPES
 
     p = sub.add_parser(
         "second-round",
@@ -809,6 +810,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=VETO_HEAD_DEFAULTS["second_round_passes"],
         help="sweeps of the second round in index order; from the second on, each agent knows every "
         f"linked teammate's move (default {VETO_HEAD_DEFAULTS['second_round_passes']})",
+    )
+    p.add_argument(
+        "--scope",
+        choices=SECOND_ROUND_SCOPES,
+        default=VETO_HEAD_DEFAULTS["second_round_scope"],
+        help="who chooses again: fell, the agents whose teammate part flagged every move the "
+        "obstacle parts kept, or all, every agent with a link (default "
+        f"{VETO_HEAD_DEFAULTS['second_round_scope']})",
     )
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.set_defaults(func=cmd_second_round)

@@ -592,6 +592,8 @@ class SafetyMaskMixin(ActorCriticPolicy):
                 f"env give them; got {index.shape[0]} rows with agent_index "
                 f"{index.tolist()[: 2 * n_agents]}"
             )
+        if self.veto_head["second_round_scope"] == "all":
+            fell = torch.ones_like(fell)  # every agent with a link chooses again
         if not bool(fell.any()):
             return keep
         tokens, linked = spacing_tokens(prepared, n_agents)

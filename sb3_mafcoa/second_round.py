@@ -17,6 +17,13 @@ With ``veto_head.second_round: true`` the policy acts that protocol, where it is
    teammates after it that fell back too (they have not chosen yet). It keeps the actions whose
    gap to all of those is at least two agent radii, else the widest (within
    ``spacing_tolerance``), and announces its most probable of them.
+3. With ``second_round_scope: all``, every agent with a link takes part in step 2, not only those
+   that fell back: it keeps clear of the announced moves of the linked teammates before it and of
+   the reach of those after it (which will keep clear of its own), so the teammate part's flags
+   decide nothing; this is prioritised planning along the edges.
+4. With ``second_round_passes`` > 1, step 2 is repeated; from the second pass on every linked
+   teammate's move is known (an agent before it in the first pass kept clear of its reach only,
+   and can now keep clear of the move it announced).
 
 The messages are one action index per edge: what an agent may send its at most two nearest
 teammates. The gaps come from a learned pair part (:class:`PairSpacingNet`), not geometry: the

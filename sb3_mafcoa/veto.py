@@ -574,6 +574,7 @@ def add_second_round(
     fit: PairFit = DEFAULT_PAIR_FIT,
     log: Callable[[str], None] | None = _say,
     passes: int = VETO_HEAD_DEFAULTS["second_round_passes"],
+    scope: str = VETO_HEAD_DEFAULTS["second_round_scope"],
 ) -> dict[str, Any]:
     """Give ``model``'s fitted veto head, which has a spacing part, a fitted pair part
     (:mod:`sb3_mafcoa.second_round`) and set ``second_round: true`` in its settings and
@@ -589,10 +590,12 @@ def add_second_round(
         policy's).
     :param passes: the head's ``second_round_passes``: sweeps in index order (from the second on,
         every linked teammate's move is announced).
+    :param scope: the head's ``second_round_scope``: ``fell``, the agents whose teammate part
+        flagged every move the obstacle parts kept, or ``all``, every agent with a link.
     :raises ValueError: no fitted head, no spacing part, a second round already, a team-size
-        mismatch, ``passes`` below 1 (all before the fit).
+        mismatch, ``passes`` below 1, an unknown ``scope`` (all before the fit).
     """
-    validate_veto_head({"second_round_passes": passes})
+    validate_veto_head({"second_round_passes": passes, "second_round_scope": scope})
     policy = model.policy
     if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
         raise ValueError(
@@ -612,7 +615,12 @@ def add_second_round(
     pair = PairSpacingNet().to(policy.device)
     report = fit_pair(pair, config, fit, log)
     policy.veto_net.pair = pair
-    policy.veto_head = {**policy.veto_head, "second_round": True, "second_round_passes": passes}
+    policy.veto_head = {
+        **policy.veto_head,
+        "second_round": True,
+        "second_round_passes": passes,
+        "second_round_scope": scope,
+    }
     model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
     return report
 

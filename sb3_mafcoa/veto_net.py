@@ -116,7 +116,11 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     # sweeps of the second round in index order; from the second on, every linked teammate's move
     # is announced (P36)
     "second_round_passes": 1,
+    # who takes part in the second round (SECOND_ROUND_SCOPES): the agents whose teammate part fell
+    # back, or every agent with a link (the teammate part's flags then decide nothing; P36)
+    "second_round_scope": "fell",
 }
+SECOND_ROUND_SCOPES = ("fell", "all")
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
 VETO_ENCODERS = ("mlp", "sets")
 #: width of :class:`SetHead`'s per-obstacle code
@@ -174,6 +178,11 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
         raise ValueError(
             "veto_head.scene=true needs contact=true: the scene part narrows the contact part's "
             "kept actions"
+        )
+    if out["second_round_scope"] not in SECOND_ROUND_SCOPES:
+        raise ValueError(
+            f"veto_head.second_round_scope={out['second_round_scope']!r}: choose one of "
+            f"{list(SECOND_ROUND_SCOPES)}"
         )
     if out["inputs"] not in VETO_INPUTS:
         raise ValueError(f"veto_head.inputs={out['inputs']!r}: choose one of {list(VETO_INPUTS)}")

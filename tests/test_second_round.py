@@ -179,6 +179,18 @@ def test_the_policy_acts_the_second_round_on_whole_teams(with_round, tmp_path):
     assert torch.equal(keep, expected)
     actions, _ = model.predict(batch, deterministic=True)
     assert keep[np.arange(len(actions)), actions].all()
+    settings = policy.veto_head
+    try:  # every agent with a link chooses again, in two passes
+        policy.veto_head = {**settings, "second_round_scope": "all", "second_round_passes": 2}
+        with torch.no_grad():
+            everyone = policy.acting_keep(obs, features, logits=logits)
+    finally:
+        policy.veto_head = settings
+    ones = torch.ones_like(fell)
+    pair = policy.veto_net.pair.gaps(tokens)
+    expected = second_round_keep(first, before, ones, logits, pair, linked, 6, 0.05, 2)
+    assert torch.equal(everyone, expected) and not torch.equal(everyone, keep)
+    assert not (everyone & ~before).any()
     again, _ = saved_and_loaded(model, tmp_path / "round.zip").predict(batch, deterministic=True)
     np.testing.assert_array_equal(actions, again)
 
@@ -229,6 +241,9 @@ def test_add_second_round_and_its_settings_refuse_bad_input(with_round):
         VetoNet(4, [8], parts=2, second_round=True)
     assert validate_veto_head({})["second_round"] is False
     assert validate_veto_head({})["second_round_passes"] == 1
+    assert validate_veto_head({})["second_round_scope"] == "fell"
+    with pytest.raises(ValueError, match="second_round_scope='everyone'"):
+        validate_veto_head({"second_round_scope": "everyone"})
 
 
 def test_second_round_cli(tmp_path, capsys, monkeypatch):
@@ -244,7 +259,10 @@ def test_second_round_cli(tmp_path, capsys, monkeypatch):
     assert "pair part: fitted on 20,000 synthetic rows" in capsys.readouterr().out
     record = json.loads(out.with_suffix(".json").read_text())
     assert record["veto_head"]["second_round"] is True and record["pair_fit"]["epochs"] == 1
-    assert "--pair-samples 20000 --pair-epochs 1 --passes 1 --seed 0 --out" in record["command"]
+    assert (
+        "--pair-samples 20000 --pair-epochs 1 --passes 1 --scope fell --seed 0 --out"
+        in record["command"]
+    )
     assert cli_main(["second-round", str(SPACED6), "--out", str(out), "--passes", "0"]) == 2
     assert "--passes 0: need >= 1" in capsys.readouterr().err
     loaded = PPO.load(out, device="cpu")

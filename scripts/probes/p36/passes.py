@@ -1,5 +1,5 @@
-"""P36: more passes of the second round. Plays a checkpoint with a second round (default the shipped one) with
-``second_round_keep``'s ``passes`` set to each of ``--passes`` (from the second pass on, each agent that fell back
+"""P36: more passes of the second round. Plays a checkpoint with a second round (default the shipped one) with its
+head's ``second_round_passes`` set to each of ``--passes`` (from the second pass on, each agent that fell back
 re-chooses knowing every linked teammate's announced move, not only those before it), 300 episodes at 12 obstacles
 from each of ``--seeds``; one JSON line per set with P18's failures by cause.
 
@@ -9,7 +9,6 @@ from each of ``--seeds``; one JSON line per set with P18's failures by cause.
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import sys
 from pathlib import Path
@@ -19,9 +18,6 @@ from stable_baselines3 import PPO
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "p18"))
 from masked_eval import set_row  # noqa: E402
-
-import sb3_mafcoa.safety as safety_module  # noqa: E402
-from sb3_mafcoa.second_round import second_round_keep  # noqa: E402
 
 SHIPPED = "sb3_mafcoa/checkpoints/mafcoa-veto2-scene-endgame-spacing-round_obstacles-6.zip"
 
@@ -37,7 +33,7 @@ def main() -> None:
     torch.set_num_threads(1)
     model = PPO.load(args.model, device="cpu")
     for passes in args.passes:
-        safety_module.second_round_keep = functools.partial(second_round_keep, passes=passes)
+        model.policy.veto_head = {**model.policy.veto_head, "second_round_passes": passes}
         for first in args.seeds:
             row = set_row(model, first, args.episodes, 12, model_path=args.model, passes=passes)
             print(json.dumps(row), flush=True)
