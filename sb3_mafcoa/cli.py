@@ -419,12 +419,16 @@ def cmd_second_round(args: argparse.Namespace) -> int:
     if args.passes < 1:
         raise ConfigError(f"second-round: --passes {args.passes}: need >= 1")
     model, scenario = _load_for_part(args)
-    report = add_second_round(model, scenario, fit, passes=args.passes, scope=args.scope)
+    if args.margin < 0:
+        raise ConfigError(f"second-round: --margin {args.margin}: need >= 0")
+    report = add_second_round(
+        model, scenario, fit, passes=args.passes, scope=args.scope, margin=args.margin
+    )
     where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
     command = (
         f"python -m sb3_mafcoa second-round {portable(args.model)} --scenario {scenario} "
         f"--pair-samples {fit.samples} --pair-epochs {fit.epochs} --passes {args.passes} "
-        f"--scope {args.scope} --seed {fit.seed} {where}"
+        f"--scope {args.scope} --margin {args.margin} --seed {fit.seed} {where}"
     )
     return _ship_or_write(args, model, command, report, ("pair_fit",) * 2, "second round")
 
@@ -818,6 +822,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="who chooses again: fell, the agents whose teammate part flagged every move the "
         "obstacle parts kept, or all, every agent with a link (default "
         f"{VETO_HEAD_DEFAULTS['second_round_scope']})",
+    )
+    p.add_argument(
+        "--margin",
+        type=float,
+        default=VETO_HEAD_DEFAULTS["second_round_margin"],
+        help="steps beyond two agent radii that a move must keep from every teammate move it knows "
+        f"of to count as clear (default {VETO_HEAD_DEFAULTS['second_round_margin']})",
     )
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.set_defaults(func=cmd_second_round)

@@ -607,6 +607,7 @@ class SafetyMaskMixin(ActorCriticPolicy):
             n_agents,
             self.veto_head["spacing_tolerance"],
             self.veto_head["second_round_passes"],
+            self.veto_head["second_round_margin"],
         )
 
     def contact_keep(self, obs: PyTorchObs) -> Tensor | None:

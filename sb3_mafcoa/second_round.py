@@ -21,7 +21,8 @@ With ``veto_head.second_round: true`` the policy acts that protocol, where it is
    that fell back: it keeps clear of the announced moves of the linked teammates before it and of
    the reach of those after it (which will keep clear of its own), so the teammate part's flags
    decide nothing; this is prioritised planning along the edges.
-4. With ``second_round_passes`` > 1, step 2 is repeated; from the second pass on every linked
+4. ``second_round_margin`` (steps) widens the clear test of step 2 beyond two agent radii.
+5. With ``second_round_passes`` > 1, step 2 is repeated; from the second pass on every linked
    teammate's move is known (an agent before it in the first pass kept clear of its reach only,
    and can now keep clear of the move it announced).
 
@@ -165,6 +166,7 @@ def second_round_keep(
     n_agents: int,
     tolerance: float,
     passes: int = 1,
+    margin: float = 0.0,
 ) -> Tensor:
     """The actions each agent may take ``(B, 5)`` after the second round (module docstring), for
     a batch of ``B = G * n_agents`` rows, agent ``i`` of team ``g`` at row ``g * n_agents + i``.
@@ -180,6 +182,8 @@ def second_round_keep(
     :param tolerance: the head's ``spacing_tolerance``, steps.
     :param passes: rounds of re-choosing in index order; from the second on, every linked
         teammate's move is announced (each agent that fell back re-chooses knowing all of them).
+    :param margin: steps beyond two agent radii that a move must keep from every teammate move it
+        knows of to count as clear.
     """
     from sb3_mafcoa.veto_net import widest  # veto_net imports this module
 
@@ -203,7 +207,7 @@ def second_round_keep(
         to_move = mine.gather(-1, final[:, :, None, None].expand(-1, -1, N_ACTIONS, 1))[..., 0]
         gap = torch.where(announced[..., None], to_move, mine.amin(-1))
         gap = gap.masked_fill(~linked[:, i, :, None], torch.inf).amin(1)  # (G, 5)
-        chosen = widest(before[:, i], gap >= 0, gap, tolerance)
+        chosen = widest(before[:, i], gap >= margin, gap, tolerance)
         out[:, i] = torch.where(again[:, None], chosen, out[:, i])
         final[:, i] = logits[:, i].masked_fill(~out[:, i], -torch.inf).argmax(-1)
     return out.reshape(-1, N_ACTIONS)

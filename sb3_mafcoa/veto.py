@@ -575,6 +575,7 @@ def add_second_round(
     log: Callable[[str], None] | None = _say,
     passes: int = VETO_HEAD_DEFAULTS["second_round_passes"],
     scope: str = VETO_HEAD_DEFAULTS["second_round_scope"],
+    margin: float = VETO_HEAD_DEFAULTS["second_round_margin"],
 ) -> dict[str, Any]:
     """Give ``model``'s fitted veto head, which has a spacing part, a fitted pair part
     (:mod:`sb3_mafcoa.second_round`) and set ``second_round: true`` in its settings and
@@ -592,10 +593,15 @@ def add_second_round(
         every linked teammate's move is announced).
     :param scope: the head's ``second_round_scope``: ``fell``, the agents whose teammate part
         flagged every move the obstacle parts kept, or ``all``, every agent with a link.
+    :param margin: the head's ``second_round_margin``: steps beyond two agent radii that a move must
+        keep from every teammate move it knows of to count as clear.
     :raises ValueError: no fitted head, no spacing part, a second round already, a team-size
-        mismatch, ``passes`` below 1, an unknown ``scope`` (all before the fit).
+        mismatch, ``passes`` below 1, an unknown ``scope``, a negative ``margin`` (all before the
+        fit).
     """
-    validate_veto_head({"second_round_passes": passes, "second_round_scope": scope})
+    validate_veto_head(
+        {"second_round_passes": passes, "second_round_scope": scope, "second_round_margin": margin}
+    )
     policy = model.policy
     if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
         raise ValueError(
@@ -620,6 +626,7 @@ def add_second_round(
         "second_round": True,
         "second_round_passes": passes,
         "second_round_scope": scope,
+        "second_round_margin": float(margin),
     }
     model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
     return report

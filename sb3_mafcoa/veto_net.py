@@ -119,6 +119,9 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     # who takes part in the second round (SECOND_ROUND_SCOPES): the agents whose teammate part fell
     # back, or every agent with a link (the teammate part's flags then decide nothing; P36)
     "second_round_scope": "fell",
+    # steps beyond two agent radii that a move must keep from every teammate move it knows of to
+    # count as clear in the second round (the pair part's gaps are fitted; P36)
+    "second_round_margin": 0.0,
 }
 SECOND_ROUND_SCOPES = ("fell", "all")
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
@@ -165,6 +168,10 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
     if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or tolerance < 0:
         raise ValueError(f"veto_head.spacing_tolerance={tolerance!r}: need a number >= 0")
     out["spacing_tolerance"] = float(tolerance)
+    margin = out["second_round_margin"]
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or margin < 0:
+        raise ValueError(f"veto_head.second_round_margin={margin!r}: need a number >= 0")
+    out["second_round_margin"] = float(margin)
     for key, least in (("scene_width", 4), ("scene_attention", 0), ("second_round_passes", 1)):
         value = out[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < least:

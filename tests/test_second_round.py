@@ -69,7 +69,9 @@ def _stages(model, batch):
     return obs, features, logits, stages, keep
 
 
-def literal_second_round(keep, before, fell, logits, pos, adjacency, n, config, tolerance, passes):
+def literal_second_round(
+    keep, before, fell, logits, pos, adjacency, n, config, tolerance, passes, margin
+):
     """The protocol as the module docstring states it, one team and one agent at a time, with
     the exact geometry (P35's ``priority.py``; from the second pass on every move is known)."""
     r, step = config.agent_radius, config.step_size
@@ -93,7 +95,7 @@ def literal_second_round(keep, before, fell, logits, pos, adjacency, n, config, 
             ]
             gap = np.linalg.norm(mine[:, None] - np.concatenate(others)[None], axis=-1).min(-1)
             gap = np.minimum((gap - 2 * r) / step, GAP_CAP)
-            ok = b[i] & (gap >= 0)
+            ok = b[i] & (gap >= margin)
             if not ok.any():
                 wide = np.where(b[i], gap, -np.inf)
                 ok = b[i] & (wide >= wide.max() - tolerance)
@@ -145,12 +147,14 @@ def test_second_round_keep_is_the_protocol_read_literally(with_round):
     adjacency = prepared["adjacency"].numpy() > 0.5
     generator = torch.Generator().manual_seed(0)
     results = {}
-    for tolerance, passes in ((0.0, 1), (0.05, 1), (0.05, 2), (0.05, 3)):
+    for tolerance, passes, margin in ((0.0, 1, 0), (0.05, 1, 0), (0.05, 2, 0), (0.05, 3, 0.25)):
         fell = torch.rand(len(keep), generator=generator) < 0.5
-        got = second_round_keep(keep, before, fell, logits, pair, linked, 6, tolerance, passes)
+        got = second_round_keep(
+            keep, before, fell, logits, pair, linked, 6, tolerance, passes, margin
+        )
         expected = literal_second_round(
             keep.numpy(), before.numpy(), fell.numpy(), logits.numpy(), pos, adjacency, 6,
-            config, tolerance, passes,
+            config, tolerance, passes, margin,
         )  # fmt: skip
         assert np.array_equal(got.numpy(), expected)
         results[passes] = (fell, got)
@@ -242,6 +246,10 @@ def test_add_second_round_and_its_settings_refuse_bad_input(with_round):
     assert validate_veto_head({})["second_round"] is False
     assert validate_veto_head({})["second_round_passes"] == 1
     assert validate_veto_head({})["second_round_scope"] == "fell"
+    assert validate_veto_head({})["second_round_margin"] == 0.0
+    for bad in (-0.1, "wide", True):
+        with pytest.raises(ValueError, match="veto_head.second_round_margin="):
+            validate_veto_head({"second_round_margin": bad})
     with pytest.raises(ValueError, match="second_round_scope='everyone'"):
         validate_veto_head({"second_round_scope": "everyone"})
 
@@ -259,10 +267,10 @@ def test_second_round_cli(tmp_path, capsys, monkeypatch):
     assert "pair part: fitted on 20,000 synthetic rows" in capsys.readouterr().out
     record = json.loads(out.with_suffix(".json").read_text())
     assert record["veto_head"]["second_round"] is True and record["pair_fit"]["epochs"] == 1
-    assert (
-        "--pair-samples 20000 --pair-epochs 1 --passes 1 --scope fell --seed 0 --out"
-        in record["command"]
-    )
+    flags = "--pair-samples 20000 --pair-epochs 1 --passes 1 --scope fell --margin 0.0 --seed 0"
+    assert f"{flags} --out" in record["command"]
+    assert cli_main(["second-round", str(SPACED6), "--out", str(out), "--margin", "-1"]) == 2
+    assert "--margin -1.0: need >= 0" in capsys.readouterr().err
     assert cli_main(["second-round", str(SPACED6), "--out", str(out), "--passes", "0"]) == 2
     assert "--passes 0: need >= 1" in capsys.readouterr().err
     loaded = PPO.load(out, device="cpu")
