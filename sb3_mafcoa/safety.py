@@ -510,18 +510,35 @@ class SafetyMaskMixin(ActorCriticPolicy):
             self.observation_space["obstacles"].shape[0],
         )
 
-    def veto_inputs(self, obs: PyTorchObs, features: Tensor) -> Tensor:
+    def _prepared(
+        self, obs: PyTorchObs, prepared: dict[str, Tensor] | None = None
+    ) -> dict[str, Tensor]:
+        """``prepared`` if given, else ``obs`` preprocessed as the rules read it (``agent_index``
+        one-hot): :meth:`acting_keep` prepares once for all the parts it asks."""
+        if prepared is not None:
+            return prepared
+        assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
+        return preprocess_obs(obs, self.observation_space, normalize_images=False)
+
+    @property
+    def _n_agents(self) -> int:
+        return self.observation_space["team_obs"].shape[0]
+
+    def veto_inputs(
+        self, obs: PyTorchObs, features: Tensor, prepared: dict[str, Tensor] | None = None
+    ) -> Tensor:
         """What the veto head reads for ``obs``: the leading :attr:`veto_feature_dim` columns of
         ``features``, then what ``inputs`` names beside them: the linked teammates' states
         (:func:`~sb3_mafcoa.veto_net.neighbour_rows`) and the agent's sensed obstacles
-        (:func:`~sb3_mafcoa.veto_net.obstacle_rows`)."""
+        (:func:`~sb3_mafcoa.veto_net.obstacle_rows`). ``prepared``: ``obs`` preprocessed, if
+        already done."""
         own = features[..., : self.veto_feature_dim]
         if self.veto_head is None or self.veto_head["inputs"] == "features":
             return own
-        assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
-        prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
-        n_agents = self.observation_space["team_obs"].shape[0]
-        return torch.cat([own, *extra_inputs(self.veto_head["inputs"], prepared, n_agents)], dim=-1)
+        extra = extra_inputs(
+            self.veto_head["inputs"], self._prepared(obs, prepared), self._n_agents
+        )
+        return torch.cat([own, *extra], dim=-1)
 
     @property
     def restricts_actions(self) -> bool:
@@ -560,29 +577,38 @@ class SafetyMaskMixin(ActorCriticPolicy):
             keep = mask_keep if mask_keep is not None else self.safe_actions(obs)
         if self.veto_net is None or not use_head:
             return keep
-        learned, before, fell = self.veto_net.keep_stages(
-            self.veto_inputs(obs, features),
+        net = self.veto_net
+        parts = (net.contact, net.spacing, net.pair)
+        reads_obs = self.veto_head["inputs"] != "features" or any(p is not None for p in parts)
+        prepared = self._prepared(obs) if reads_obs else None  # once for every part below
+        learned, before, fell = net.keep_stages(
+            self.veto_inputs(obs, features, prepared),
             self.veto_head,
-            self.contact_keep(obs),
-            spacing_gap=self.spacing_gap(obs),
+            self.contact_keep(obs, prepared),
+            spacing_gap=self.spacing_gap(obs, prepared),
         )
-        if self.veto_net.pair is not None:
-            learned = self._second_round(obs, learned, before, fell, logits)
+        if net.pair is not None:
+            assert prepared is not None
+            learned = self._second_round(prepared, learned, before, fell, logits)
         return learned if keep is None else narrow(keep, learned)
 
     def _second_round(
-        self, obs: PyTorchObs, keep: Tensor, before: Tensor, fell: Tensor, logits: Tensor | None
+        self,
+        prepared: dict[str, Tensor],
+        keep: Tensor,
+        before: Tensor,
+        fell: Tensor,
+        logits: Tensor | None,
     ) -> Tensor:
-        """:func:`~sb3_mafcoa.second_round.second_round_keep` of a batch of whole teams."""
+        """:func:`~sb3_mafcoa.second_round.second_round_keep` of a batch of whole teams
+        (``prepared``: the batch preprocessed)."""
         assert self.veto_net is not None and self.veto_net.pair is not None
         if logits is None:
             raise ValueError(
                 "acting_keep: the veto head has a second round, which needs the action logits "
                 "(logits=...)"
             )
-        assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
-        prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
-        n_agents = self.observation_space["team_obs"].shape[0]
+        n_agents = self._n_agents
         index = agent_index(prepared["agent_index"], n_agents)
         shared = [prepared["team_obs"], prepared["adjacency"]]
         if not team_groups(index, shared, n_agents):
@@ -610,42 +636,41 @@ class SafetyMaskMixin(ActorCriticPolicy):
             self.veto_head["second_round_margin"],
         )
 
-    def contact_keep(self, obs: PyTorchObs) -> Tensor | None:
+    def contact_keep(
+        self, obs: PyTorchObs, prepared: dict[str, Tensor] | None = None
+    ) -> Tensor | None:
         """The actions the veto head's contact part keeps ``(B, 5)``
         (:class:`~sb3_mafcoa.contact.ContactNet`), narrowed by its scene part's where it has one
-        (:class:`~sb3_mafcoa.scene.SceneNet`), or ``None`` where it has no contact part."""
+        (:class:`~sb3_mafcoa.scene.SceneNet`), or ``None`` where it has no contact part.
+        ``prepared``: ``obs`` preprocessed, if already done."""
         if self.veto_net is None or self.veto_net.contact is None:
             return None
-        assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
-        prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
-        n_agents = self.observation_space["team_obs"].shape[0]
-        tokens, real = contact_tokens(prepared, n_agents)
+        tokens, real = contact_tokens(self._prepared(obs, prepared), self._n_agents)
         keep = self.veto_net.contact.keep(tokens, real)
         if self.veto_net.scene is not None:
             scene = self.veto_net.scene.keep(tokens, real, self.veto_head["scene_threshold"])
             keep = narrow(keep, scene)
         return keep
 
-    def spacing_gap(self, obs: PyTorchObs) -> Tensor | None:
+    def spacing_gap(
+        self, obs: PyTorchObs, prepared: dict[str, Tensor] | None = None
+    ) -> Tensor | None:
         """Each action's smallest gap to a linked teammate ``(B, 5)`` as the veto head's spacing
         part predicts it (:class:`~sb3_mafcoa.spacing.SpacingNet`), or ``None`` where it has
-        none."""
+        none. ``prepared``: ``obs`` preprocessed, if already done."""
         if self.veto_net is None or self.veto_net.spacing is None:
             return None
-        assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
-        prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
-        n_agents = self.observation_space["team_obs"].shape[0]
-        return self.veto_net.spacing.gaps(*spacing_tokens(prepared, n_agents))
+        tokens = spacing_tokens(self._prepared(obs, prepared), self._n_agents)
+        return self.veto_net.spacing.gaps(*tokens)
 
     def safe_actions(self, obs: PyTorchObs) -> Tensor | None:
         """The actions the mask keeps ``(B, 5)`` (also with ``acts: false``), or ``None``
         without a mask."""
         if self.safety_mask is None:
             return None
-        assert isinstance(obs, dict) and isinstance(self.observation_space, spaces.Dict)
-        prepared = preprocess_obs(obs, self.observation_space, normalize_images=False)
-        n_agents = self.observation_space["team_obs"].shape[0]
-        return safe_actions(prepared, n_agents, **search_settings(self.safety_mask))
+        return safe_actions(
+            self._prepared(obs), self._n_agents, **search_settings(self.safety_mask)
+        )
 
     def _distribution(self, logits: Tensor, keep: Tensor | None) -> Distribution:
         """The action distribution of the unmasked ``logits``, restricted to ``keep`` if given

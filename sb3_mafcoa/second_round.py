@@ -51,14 +51,18 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
 from envs.formation.formation import ACTION_DIRECTIONS, N_ACTIONS
-from sb3_mafcoa.contact import RowPart, SyntheticFit, fit_on_rows
-from sb3_mafcoa.spacing import GAP_CAP, SPACING_INPUTS, SPACING_WIDTH, teammate_rows
-
-#: the rows :func:`fit_pair` scores the fitted part on, drawn from ``seed + 1``
-HELD_OUT_ROWS = 200_000
+from sb3_mafcoa.contact import RowPart, SyntheticFit
+from sb3_mafcoa.spacing import (
+    GAP_CAP,
+    HELD_OUT_ROWS,
+    SPACING_INPUTS,
+    SPACING_WIDTH,
+    fit_gaps,
+    teammate_rows,
+)
 
 
 @dataclass(frozen=True)
@@ -131,14 +135,7 @@ def fit_pair(
     (gap >= 0, the test the second round makes) it gets right."""
     say = log or (lambda _: None)
     start = time.perf_counter()
-    generator = torch.Generator().manual_seed(fit.seed)
-    device = net.mean.device
-    x, y = synthetic_rows(config, fit.samples, generator)
-    x, y = x.to(device), y.to(device)
-    fit_on_rows(net, x, y, nn.MSELoss(), fit, generator, say, "pair part", digits=6)
-    with torch.no_grad():
-        hx, hy = synthetic_rows(config, HELD_OUT_ROWS, torch.Generator().manual_seed(fit.seed + 1))
-        predicted = net(hx.to(device)).cpu()
+    hy, predicted = fit_gaps(net, synthetic_rows, config, fit, say, "pair part")
     report = {
         "samples": fit.samples,
         "epochs": fit.epochs,

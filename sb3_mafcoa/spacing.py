@@ -152,6 +152,29 @@ def teammate_rows(config: Any, samples: int, generator: torch.Generator) -> Tens
     return torch.cat(parts)[:samples]
 
 
+def fit_gaps(
+    net: RowPart,
+    rows: Callable[[Any, int, torch.Generator], tuple[Tensor, Tensor]],
+    config: Any,
+    fit: SyntheticFit,
+    say: Callable[[str], None],
+    name: str,
+) -> tuple[Tensor, Tensor]:
+    """Fit a gap regressor ``net`` (``name`` in the log) from fresh weights on ``fit.samples``
+    of ``rows(config, samples, generator)`` drawn from ``fit.seed``, by
+    :func:`~sb3_mafcoa.contact.fit_on_rows` with a squared-error loss; then the labels and the
+    predictions ``(S, out_dim)`` of :data:`HELD_OUT_ROWS` rows drawn from ``fit.seed + 1``, on the
+    CPU, for the fit's report. The spacing part's fit and the second round's pair part's share it."""
+    generator = torch.Generator().manual_seed(fit.seed)
+    device = net.mean.device
+    x, y = rows(config, fit.samples, generator)
+    x, y = x.to(device), y.to(device)
+    fit_on_rows(net, x, y, nn.MSELoss(), fit, generator, say, name, digits=6)
+    with torch.no_grad():
+        hx, hy = rows(config, HELD_OUT_ROWS, torch.Generator().manual_seed(fit.seed + 1))
+        return hy, net(hx.to(device)).cpu()
+
+
 def fit_spacing(
     net: SpacingNet,
     config: Any,
@@ -165,14 +188,7 @@ def fit_spacing(
     (predicted) is one of the exactly widest."""
     say = log or (lambda _: None)
     start = time.perf_counter()
-    generator = torch.Generator().manual_seed(fit.seed)
-    device = net.mean.device
-    x, y = synthetic_rows(config, fit.samples, generator)
-    x, y = x.to(device), y.to(device)
-    fit_on_rows(net, x, y, nn.MSELoss(), fit, generator, say, "spacing part", digits=6)
-    with torch.no_grad():
-        hx, hy = synthetic_rows(config, HELD_OUT_ROWS, torch.Generator().manual_seed(fit.seed + 1))
-        predicted = net(hx.to(device)).cpu()
+    hy, predicted = fit_gaps(net, synthetic_rows, config, fit, say, "spacing part")
     chosen = hy.gather(1, predicted.argmax(dim=1, keepdim=True)).squeeze(1)
     near = hy.amax(dim=1) < GAP_CAP  # rows where some teammate move bounds every action
     report = {

@@ -502,21 +502,17 @@ def add_contact_part(
     :raises ValueError: no fitted head, a head with a contact part already, a team-size mismatch.
     """
     policy = model.policy
-    if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
-        raise ValueError(
-            "add_contact_part: the policy has no veto head; fit one first (python -m sb3_mafcoa "
-            "veto), or fit both at once with --set contact=true"
-        )
-    if not bool(policy.veto_net.fitted):
-        raise ValueError("add_contact_part: the policy's veto head is not fitted; fit it first")
-    if policy.veto_net.contact is not None:
+    net = _fitted_head(
+        policy,
+        "add_contact_part",
+        "fit one first (python -m sb3_mafcoa veto), or fit both at once with --set contact=true",
+    )
+    if net.contact is not None:
         raise ValueError("add_contact_part: the policy's veto head has a contact part already")
     config = _env_config(policy, scenario, "add_contact_part")
     contact = ContactNet().to(policy.device)
     report = fit_contact(contact, config, fit, log)
-    policy.veto_net.contact = contact
-    policy.veto_head = {**policy.veto_head, "contact": True}
-    model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
+    _install_part(model, "contact", contact, contact=True)
     return report
 
 
@@ -544,27 +540,24 @@ def add_spacing_part(
     """
     validate_veto_head({"spacing_tolerance": tolerance})
     policy = model.policy
-    if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
-        raise ValueError(
-            "add_spacing_part: the policy has no veto head; fit one with a teammate part first "
-            "(python -m sb3_mafcoa veto --set labels.teammates=reach)"
-        )
-    if not bool(policy.veto_net.fitted):
-        raise ValueError("add_spacing_part: the policy's veto head is not fitted; fit it first")
+    net = _fitted_head(
+        policy,
+        "add_spacing_part",
+        "fit one with a teammate part first (python -m sb3_mafcoa veto --set "
+        "labels.teammates=reach)",
+    )
     teammates = policy.veto_head["labels"]["teammates"]
     if teammates != "reach":
         raise ValueError(
             f"add_spacing_part: the head's teammate labels are {teammates!r}; the spacing part "
             "measures the gap to the teammates' reach and needs labels.teammates 'reach'"
         )
-    if policy.veto_net.spacing is not None:
+    if net.spacing is not None:
         raise ValueError("add_spacing_part: the policy's veto head has a spacing part already")
     config = _env_config(policy, scenario, "add_spacing_part")
     spacing = SpacingNet().to(policy.device)
     report = fit_spacing(spacing, config, fit, log)
-    policy.veto_net.spacing = spacing
-    policy.veto_head = {**policy.veto_head, "spacing": True, "spacing_tolerance": float(tolerance)}
-    model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
+    _install_part(model, "spacing", spacing, spacing=True, spacing_tolerance=float(tolerance))
     return report
 
 
@@ -603,32 +596,30 @@ def add_second_round(
         {"second_round_passes": passes, "second_round_scope": scope, "second_round_margin": margin}
     )
     policy = model.policy
-    if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
-        raise ValueError(
-            "add_second_round: the policy has no veto head; it needs a fitted one with a spacing "
-            "part (python -m sb3_mafcoa spacing)"
-        )
-    if not bool(policy.veto_net.fitted):
-        raise ValueError("add_second_round: the policy's veto head is not fitted; fit it first")
-    if policy.veto_net.spacing is None:
+    net = _fitted_head(
+        policy,
+        "add_second_round",
+        "it needs a fitted one with a spacing part (python -m sb3_mafcoa spacing)",
+    )
+    if net.spacing is None:
         raise ValueError(
             "add_second_round: the policy's veto head has no spacing part; the second round "
             "re-chooses at its rows: add one first (python -m sb3_mafcoa spacing)"
         )
-    if policy.veto_net.pair is not None:
+    if net.pair is not None:
         raise ValueError("add_second_round: the policy's veto head has a second round already")
     config = _env_config(policy, scenario, "add_second_round")
     pair = PairSpacingNet().to(policy.device)
     report = fit_pair(pair, config, fit, log)
-    policy.veto_net.pair = pair
-    policy.veto_head = {
-        **policy.veto_head,
-        "second_round": True,
-        "second_round_passes": passes,
-        "second_round_scope": scope,
-        "second_round_margin": float(margin),
-    }
-    model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
+    _install_part(
+        model,
+        "pair",
+        pair,
+        second_round=True,
+        second_round_passes=passes,
+        second_round_scope=scope,
+        second_round_margin=float(margin),
+    )
     return report
 
 
@@ -704,27 +695,44 @@ def copy_scene_part(model: PPO, source: PPO, scenario: str, threshold: float | N
 def _install_scene_part(model: PPO, scene: SceneNet, threshold: float) -> None:
     """Put the fitted ``scene`` into ``model``'s veto head and record its form and
     ``threshold`` in the head's settings and ``model.policy_kwargs`` (so the zip rebuilds it)."""
+    _install_part(
+        model,
+        "scene",
+        scene,
+        scene=True,
+        scene_width=scene.width,
+        scene_attention=scene.layers,
+        scene_threshold=float(threshold),
+    )
+
+
+def _fitted_head(policy: Any, caller: str, hint: str) -> VetoNet:
+    """``policy``'s fitted veto head; else a ValueError naming ``caller``, with ``hint`` (how to
+    get a head) where there is none."""
+    if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
+        raise ValueError(f"{caller}: the policy has no veto head; {hint}")
+    if not bool(policy.veto_net.fitted):
+        raise ValueError(f"{caller}: the policy's veto head is not fitted; fit it first")
+    return policy.veto_net
+
+
+def _install_part(model: PPO, name: str, part: nn.Module, **settings: Any) -> None:
+    """Put the fitted ``part`` into ``model``'s veto head as ``name`` and record ``settings`` in
+    the head's settings and ``model.policy_kwargs`` (so that the zip rebuilds it)."""
     policy = model.policy
-    policy.veto_net.scene = scene
-    policy.veto_head = {
-        **policy.veto_head,
-        "scene": True,
-        "scene_width": scene.width,
-        "scene_attention": scene.layers,
-        "scene_threshold": float(threshold),
-    }
+    setattr(policy.veto_net, name, part)
+    policy.veto_head = {**policy.veto_head, **settings}
     model.policy_kwargs = {**model.policy_kwargs, "veto_head": policy.veto_head}
 
 
 def _check_scene_target(policy: Any, caller: str) -> None:
     """Raise unless ``policy`` holds a fitted veto head with a contact part and no scene part."""
-    if not isinstance(policy, SafetyMaskMixin) or policy.veto_net is None:
-        raise ValueError(
-            f"{caller}: the policy has no veto head; fit one first (python -m sb3_mafcoa "
-            "veto) and give it a contact part (python -m sb3_mafcoa contact)"
-        )
-    if not bool(policy.veto_net.fitted):
-        raise ValueError(f"{caller}: the policy's veto head is not fitted; fit it first")
+    _fitted_head(
+        policy,
+        caller,
+        "fit one first (python -m sb3_mafcoa veto) and give it a contact part (python -m "
+        "sb3_mafcoa contact)",
+    )
     if policy.veto_net.contact is None:
         raise ValueError(
             f"{caller}: the policy's veto head has no contact part, which the scene part "

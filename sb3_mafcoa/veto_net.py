@@ -164,14 +164,11 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
     for key in ("depths", "contact", "scene", "spacing", "second_round"):
         if not isinstance(out[key], bool):
             raise ValueError(f"veto_head.{key}={out[key]!r}: must be true or false")
-    tolerance = out["spacing_tolerance"]
-    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or tolerance < 0:
-        raise ValueError(f"veto_head.spacing_tolerance={tolerance!r}: need a number >= 0")
-    out["spacing_tolerance"] = float(tolerance)
-    margin = out["second_round_margin"]
-    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or margin < 0:
-        raise ValueError(f"veto_head.second_round_margin={margin!r}: need a number >= 0")
-    out["second_round_margin"] = float(margin)
+    for key in ("spacing_tolerance", "second_round_margin"):
+        value = out[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+            raise ValueError(f"veto_head.{key}={value!r}: need a number >= 0")
+        out[key] = float(value)
     for key, least in (("scene_width", 4), ("scene_attention", 0), ("second_round_passes", 1)):
         value = out[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < least:
