@@ -1,4 +1,4 @@
-"""``python -m sb3_mafcoa COMMAND``: main, train, evaluate, render, diagnose, table, select, plot, sweep, report, ship, shield, veto, contact, spacing, second-round, scene, endgame.
+"""``python -m sb3_mafcoa COMMAND``: main, train, evaluate, render, diagnose, table, select, plot, sweep, report, ship, shield, veto, contact, spacing, second-round, settings, scene, endgame.
 
 Bad input (unknown scenario, missing or foreign checkpoint, config typo) ends with a one-line
 ``error: ...`` on stderr and exit code 2, not a traceback.
@@ -309,7 +309,7 @@ def _ship_or_write(
     what: str,
     detail: Any = None,
 ) -> int:
-    """The end of ``veto``, ``contact``, ``spacing``, ``second-round``, ``scene`` and ``endgame``: ship ``model`` as ``--ship`` (its
+    """The end of ``veto``, ``contact``, ``spacing``, ``second-round``, ``settings``, ``scene`` and ``endgame``: ship ``model`` as ``--ship`` (its
     fit's figures under ``keys[0]`` in the manifest entry), or write ``--out`` and a .json beside it
     (under ``keys[1]``); the line printed names ``what`` was fitted and ``detail`` (default: the
     veto head's settings)."""
@@ -431,6 +431,28 @@ def cmd_second_round(args: argparse.Namespace) -> int:
         f"--scope {args.scope} --margin {args.margin} --seed {fit.seed} {where}"
     )
     return _ship_or_write(args, model, command, report, ("pair_fit",) * 2, "second round")
+
+
+def cmd_settings(args: argparse.Namespace) -> int:
+    from sb3_mafcoa.ship import portable
+    from sb3_mafcoa.veto import change_head_settings
+
+    _check_destination(args, "settings")
+    changes = _key_values(args.set, "--set")
+    if not changes:
+        raise ConfigError("settings: give at least one --set KEY=VALUE")
+    model, _ = _load_for_part(args)
+    try:
+        report = change_head_settings(model, changes)
+    except ValueError as exc:
+        raise ConfigError(f"settings: {exc}") from exc
+    compact = {k: json.dumps(v, separators=(",", ":")) for k, v in changes.items()}
+    flags = "".join(f" --set {shlex.quote(f'{k}={v}')}" for k, v in compact.items())
+    where = f"--ship {args.ship}" if args.ship else f"--out {args.out}"
+    command = f"python -m sb3_mafcoa settings {portable(args.model)}{flags} {where}"
+    return _ship_or_write(
+        args, model, command, report, ("settings_change",) * 2, "head", report["changed"]
+    )
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -832,6 +854,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.set_defaults(func=cmd_second_round)
+
+    from sb3_mafcoa.veto import DECISION_SETTINGS
+
+    p = sub.add_parser(
+        "settings",
+        help="copy a checkpoint with some of its fitted veto head's decision settings changed "
+        f"(no fit, no weight changes): {', '.join(sorted(DECISION_SETTINGS))}",
+    )
+    p.add_argument("model", help="checkpoint zip with a fitted veto head")
+    p.add_argument("--out", help="zip to write (the weights are unchanged), and a .json beside it")
+    p.add_argument(
+        "--ship",
+        metavar="NAME",
+        help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
+        "(MODEL must be a shipped checkpoint)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a decision setting to change, e.g. scene_fallback=least (repeatable)",
+    )
+    p.add_argument("--scenario", help="check the checkpoint against this env (default: none)")
+    p.add_argument("--eval-episodes", type=int, default=100, help="--ship's evaluation episodes")
+    p.set_defaults(func=cmd_settings)
 
     from sb3_mafcoa.scene import DEFAULT_SCENE_FIT as SCENE
 

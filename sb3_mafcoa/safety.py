@@ -648,7 +648,9 @@ class SafetyMaskMixin(ActorCriticPolicy):
         tokens, real = contact_tokens(self._prepared(obs, prepared), self._n_agents)
         keep = self.veto_net.contact.keep(tokens, real)
         if self.veto_net.scene is not None:
-            scene = self.veto_net.scene.keep(tokens, real, self.veto_head["scene_threshold"])
+            scene = self.veto_net.scene.keep(
+                tokens, real, self.veto_head["scene_threshold"], self.veto_head["scene_fallback"]
+            )
             keep = narrow(keep, scene)
         return keep
 

@@ -327,12 +327,15 @@ class SceneNet(nn.Module):
         (``removals``), or those :func:`~sb3_mafcoa.safety.deepest_safe` leaves out of the depths
         whose unsafe probability is at most ``threshold`` (``depths``); none where no obstacle
         is sensed with ``gate``."""
+        return self._flags(self(tokens, real), real, read, threshold)
+
+    def _flags(self, logits: Tensor, real: Tensor, read: str, threshold: float) -> Tensor:
+        """:meth:`flags` of the net's ``logits`` of those rows."""
         from sb3_mafcoa.safety import deepest_safe
 
         if not 0 < threshold < 1:
             raise ValueError(f"SceneNet.flags: threshold={threshold!r}: need a number in (0, 1)")
         cut = math.log(threshold / (1 - threshold))
-        logits = self(tokens, real)
         width = self.lookahead * N_ACTIONS
         if read == "depths":
             depths = logits[:, :width].reshape(-1, self.lookahead, N_ACTIONS) <= cut
@@ -343,19 +346,32 @@ class SceneNet(nn.Module):
             raise ValueError(f"SceneNet.flags: read={read!r}: choose removals or depths")
         return flags & real.any(-1, keepdim=True) if self.gate else flags
 
-    def keep(self, tokens: Tensor, real: Tensor, threshold: float = 0.5) -> Tensor:
-        """The actions not flagged at ``threshold`` (:meth:`flags`) ``(B, 5)``; all five where
-        every one is flagged.
+    def keep(
+        self, tokens: Tensor, real: Tensor, threshold: float = 0.5, fallback: str = "all"
+    ) -> Tensor:
+        """The actions not flagged at ``threshold`` (:meth:`flags`) ``(B, 5)``. Where every one
+        is flagged: all five with ``fallback="all"``, or those of the smallest removal logit with
+        ``"least"`` (P37: keeping all five there hands the choice to the parts that look one
+        step ahead).
 
         :raises RuntimeError: the part has not been fitted.
+        :raises ValueError: ``fallback`` is neither.
         """
         if not bool(self.fitted):
             raise RuntimeError(
                 "the veto head's scene part is not fitted: fit it with "
                 "sb3_mafcoa.scene.fit_scene (python -m sb3_mafcoa scene) before acting"
             )
-        kept = ~self.flags(tokens, real, threshold=threshold)
-        return torch.where(kept.any(-1, keepdim=True), kept, torch.ones_like(kept))
+        if fallback not in ("all", "least"):
+            raise ValueError(f"SceneNet.keep: fallback={fallback!r}: choose all or least")
+        logits = self(tokens, real)
+        kept = ~self._flags(logits, real, "removals", threshold)
+        if fallback == "all":
+            spare = torch.ones_like(kept)
+        else:
+            removal = logits[:, self.lookahead * N_ACTIONS :]
+            spare = removal == removal.min(-1, keepdim=True).values
+        return torch.where(kept.any(-1, keepdim=True), kept, spare)
 
 
 def scene_rows(
@@ -405,28 +421,35 @@ def fit_scene_rows(
     deep_weight: float,
     batch_size: int = 4096,
     log: Callable[[str], None] | None = None,
+    lr: float = 1e-3,
+    fresh: bool = True,
 ) -> list[float]:
     """Fit ``net`` on given rows: fresh weights drawn from ``seed`` (every ``nn.Linear`` and
-    attention layer), the standardisation of the sensed tokens, Adam with a cosine decay 1e-3 ->
-    1e-5, binary cross-entropy with the :func:`deep_removals` bits weighted ``deep_weight``.
-    Returns the epochs' mean losses; the global torch generator is left as it was. (P30's probe
-    fits left an attention layer's input projection at its construction-time draw.)"""
+    attention layer) and the standardisation of the sensed tokens, Adam with a cosine decay
+    ``lr`` -> 1e-5, binary cross-entropy with the :func:`deep_removals` bits weighted
+    ``deep_weight``. ``fresh=False`` fits on from the net's weights and standardisation as they
+    are (a fitted part fitted further). Returns the epochs' mean losses; the global torch
+    generator is left as it was. (P30's probe fits left an attention layer's input projection at
+    its construction-time draw.)"""
     say = log or (lambda _: None)
-    sensed = tokens[real]
-    net.mean.copy_(sensed.mean(0))
-    net.std.copy_(sensed.std(0) + 1e-6)
-    rng_state = torch.random.get_rng_state()
-    torch.manual_seed(seed)
-    for module in net.modules():
-        if isinstance(module, nn.Linear):
-            module.reset_parameters()
-        elif isinstance(module, nn.MultiheadAttention):
-            module._reset_parameters()  # its input projection is not an nn.Linear
-    torch.random.set_rng_state(rng_state)
+    if fresh:
+        sensed = tokens[real]
+        net.mean.copy_(sensed.mean(0))
+        net.std.copy_(sensed.std(0) + 1e-6)
+        rng_state = torch.random.get_rng_state()
+        torch.manual_seed(seed)
+        for module in net.modules():
+            if isinstance(module, nn.Linear):
+                module.reset_parameters()
+            elif isinstance(module, nn.MultiheadAttention):
+                module._reset_parameters()  # its input projection is not an nn.Linear
+        torch.random.set_rng_state(rng_state)
     net.train()
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
     per_epoch = len(tokens) // batch_size
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs * per_epoch, eta_min=1e-5)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(
+        opt, epochs * per_epoch, eta_min=min(1e-5, lr)
+    )
     g = torch.Generator().manual_seed(seed)
     losses = []
     for epoch in range(epochs):

@@ -706,6 +706,53 @@ def _install_scene_part(model: PPO, scene: SceneNet, threshold: float) -> None:
     )
 
 
+#: the veto head's settings that change how its fitted parts decide, not what they are, each
+#: with the part it needs (``None``: the head itself): what :func:`change_head_settings` changes
+DECISION_SETTINGS: dict[str, str | None] = {
+    "threshold": None,
+    "scene_threshold": "scene",
+    "scene_fallback": "scene",
+    "spacing_tolerance": "spacing",
+    "second_round_passes": "second_round",
+    "second_round_scope": "second_round",
+    "second_round_margin": "second_round",
+}
+
+
+def change_head_settings(model: PPO, changes: dict[str, Any]) -> dict[str, Any]:
+    """Change some of the decision settings (:data:`DECISION_SETTINGS`) of ``model``'s fitted
+    veto head, in its settings and ``model.policy_kwargs`` (so its zip holds them); no weight
+    changes. Returns ``{"changed": ..., "before": ...}``: the new and the old values.
+
+    :raises ValueError: no fitted head, no changes, a key that is not a decision setting, a
+        setting of a part the head does not have, or a value the settings refuse (all before
+        anything changes).
+    """
+    policy = model.policy
+    _fitted_head(policy, "change_head_settings", "fit one first (python -m sb3_mafcoa veto)")
+    if not changes:
+        raise ValueError("change_head_settings: no settings given")
+    unknown = sorted(set(changes) - set(DECISION_SETTINGS))
+    if unknown:
+        raise ValueError(
+            f"change_head_settings: {unknown} are not decision settings; choose from "
+            f"{sorted(DECISION_SETTINGS)} (the others change what the head holds: refit it)"
+        )
+    for key in changes:
+        part = DECISION_SETTINGS[key]
+        if part is not None and not policy.veto_head[part]:
+            raise ValueError(
+                f"change_head_settings: {key} is a setting of the {part} part, and this head "
+                f"has {part}=false"
+            )
+    settings = validate_veto_head({**policy.veto_head, **changes})
+    before = {key: policy.veto_head[key] for key in changes}
+    changed = {key: settings[key] for key in changes}
+    policy.veto_head = settings
+    model.policy_kwargs = {**model.policy_kwargs, "veto_head": settings}
+    return {"changed": changed, "before": before}
+
+
 def _fitted_head(policy: Any, caller: str, hint: str) -> VetoNet:
     """``policy``'s fitted veto head; else a ValueError naming ``caller``, with ``hint`` (how to
     get a head) where there is none."""

@@ -104,6 +104,9 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     # the probability above which the scene part flags an action (its removal logit above the
     # log-odds of this; P32)
     "scene_threshold": 0.5,
+    # where the scene part flags every action, it keeps all five (all, the rest of the head
+    # chooses) or the action(s) of its smallest removal logit (least; P37)
+    "scene_fallback": "all",
     # a spacing part (sb3_mafcoa.spacing) that keeps the widest-gap actions where the teammate
     # part flags every action the obstacle parts kept (P35)
     "spacing": False,
@@ -124,6 +127,7 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     "second_round_margin": 0.0,
 }
 SECOND_ROUND_SCOPES = ("fell", "all")
+SCENE_FALLBACKS = ("all", "least")
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
 VETO_ENCODERS = ("mlp", "sets")
 #: width of :class:`SetHead`'s per-obstacle code
@@ -182,6 +186,11 @@ def validate_veto_head(settings: dict[str, Any] | None) -> dict[str, Any] | None
         raise ValueError(
             "veto_head.scene=true needs contact=true: the scene part narrows the contact part's "
             "kept actions"
+        )
+    if out["scene_fallback"] not in SCENE_FALLBACKS:
+        raise ValueError(
+            f"veto_head.scene_fallback={out['scene_fallback']!r}: choose one of "
+            f"{list(SCENE_FALLBACKS)}"
         )
     if out["second_round_scope"] not in SECOND_ROUND_SCOPES:
         raise ValueError(

@@ -23,6 +23,7 @@ from sb3_mafcoa.scene import (
     deep_removals,
     draw_scenes,
     fit_scene,
+    fit_scene_rows,
     scene_labels,
     scene_rows,
     symmetric_copies,
@@ -128,6 +129,14 @@ def test_a_scene_part_keeps_what_it_does_not_flag_and_flags_nothing_without_an_o
     with torch.no_grad():
         last.bias[-5:] = 5.0
     assert net.keep(tokens, real).all()  # flags all five: keeps all five
+    with torch.no_grad():
+        last.bias[-2] = 3.0  # action 3 the least flagged
+        last.bias[-1] = 3.0  # and action 4, tied with it
+    least = net.keep(tokens, real, fallback="least")
+    assert torch.equal(least[0], torch.tensor([False, False, False, True, True]))
+    assert least[1].all()  # no obstacle sensed: nothing flagged, nothing to fall back from
+    with pytest.raises(ValueError, match="fallback='none'"):
+        net.keep(tokens, real, fallback="none")
     with pytest.raises(ValueError, match="read='nearest'"):
         net.flags(tokens, real, "nearest")
 
@@ -157,6 +166,33 @@ def test_fit_scene_learns_the_rule_deterministically(with_scene):
     ]:
         with pytest.raises(ValueError, match=match):
             SceneFit(**bad)
+
+
+def test_a_fitted_scene_part_fits_on_from_its_own_weights(with_scene):
+    model, _ = with_scene
+    fitted = model.policy.veto_net.scene
+    tokens, real, y = scene_rows(CONFIG, 2048, (24,), 1.0, 0.7, seed=5, scenes_per_draw=5000)
+    loss_before = float(
+        torch.nn.functional.binary_cross_entropy_with_logits(fitted(tokens, real).detach(), y)
+    )
+
+    def further(fresh: bool, lr: float) -> tuple[SceneNet, list[float]]:
+        net = SceneNet(width=SMALL.width, attention=SMALL.attention)
+        net.load_state_dict(fitted.state_dict())
+        losses = fit_scene_rows(net, tokens, real, y, 2, 3, 4.0, 512, lr=lr, fresh=fresh)
+        return net, losses
+
+    on, losses = further(fresh=False, lr=1e-4)
+    again, losses_again = further(fresh=False, lr=1e-4)
+    fresh, fresh_losses = further(fresh=True, lr=1e-4)
+    assert losses == losses_again
+    for (name, a), b in zip(on.state_dict().items(), again.state_dict().values()):
+        assert torch.equal(a, b), name
+    # the standardisation is the fitted part's, and the fit starts near its loss, not a fresh one's
+    assert torch.equal(on.mean, fitted.mean) and torch.equal(on.std, fitted.std)
+    assert not torch.equal(fresh.mean, fitted.mean)
+    assert losses[0] < 2 * loss_before + 0.05 < fresh_losses[0]
+    assert not torch.equal(on.head[0].weight, fitted.head[0].weight)
 
 
 def test_the_settings_need_a_contact_part_for_a_scene_part():
@@ -349,3 +385,53 @@ def test_the_scene_threshold_sets_where_the_part_flags(with_scene, tmp_path, cap
     assert record["veto_head"]["scene_threshold"] == 0.2
     assert record["command"].endswith(f"--scene-from {source} --scene-threshold 0.2 --out {out}")
     assert PPO.load(out, device="cpu").policy.veto_head["scene_threshold"] == 0.2
+
+
+def test_the_scene_fallback_is_a_head_setting_changed_by_the_settings_command(
+    with_scene, tmp_path, capsys
+):
+    model, _ = with_scene
+    assert model.policy.veto_head["scene_fallback"] == "all"
+    with pytest.raises(ValueError, match="veto_head.scene_fallback='most'"):
+        validate_veto_head({"scene_fallback": "most"})
+    source = tmp_path / "source.zip"
+    model.save(source)
+    out = tmp_path / "least.zip"
+    args = ["settings", str(source), "--out", str(out)]
+    assert cli_main([*args, "--set", "scene_fallback=least"]) == 0
+    record = json.loads(out.with_suffix(".json").read_text())
+    assert record["settings_change"] == {
+        "changed": {"scene_fallback": "least"},
+        "before": {"scene_fallback": "all"},
+    }
+    assert record["command"] == (
+        f"python -m sb3_mafcoa settings {source} --set 'scene_fallback=\"least\"' --out {out}"
+    )
+    loaded = PPO.load(out, device="cpu")
+    assert loaded.policy.veto_head == {**model.policy.veto_head, "scene_fallback": "least"}
+    for (name, a), b in zip(model.policy.state_dict().items(), loaded.policy.state_dict().values()):
+        assert torch.equal(a, b), name
+
+    # the setting acts: where the part flags every action, the least flagged is kept
+    env = make_env("obstacles-3", n_obstacles=24)
+    observations, _ = env.reset(seed=3)
+    obs, _ = loaded.policy.obs_to_tensor(stack_observations(observations, env.agents))
+    prepared = preprocess_obs(obs, loaded.policy.observation_space, normalize_images=False)
+    tokens, real = contact_tokens(prepared, 3)
+    net = loaded.policy.veto_net
+    with torch.no_grad():
+        assert torch.equal(
+            loaded.policy.contact_keep(obs),
+            narrow(net.contact.keep(tokens, real), net.scene.keep(tokens, real, 0.5, "least")),
+        )
+
+    for flags, message in [
+        ([], "give at least one --set"),
+        (["--set", "scene_width=32"], "['scene_width'] are not decision settings"),
+        (["--set", "second_round_passes=2"], "second_round part, and this head has"),
+        (["--set", "scene_fallback=most"], "scene_fallback='most'"),
+    ]:
+        assert cli_main([*args, *flags]) == 2
+        assert message in capsys.readouterr().err
+    assert cli_main(["settings", str(SOURCE), "--out", str(out), "--set", "threshold=0.3"]) == 2
+    assert "the policy has no veto head" in capsys.readouterr().err
