@@ -666,13 +666,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="copy a checkpoint with the safety mask (sb3_mafcoa.safety) in its policy",
     )
     p.add_argument("model", help="checkpoint zip")
-    p.add_argument("--out", help="zip to write (the weights are unchanged)")
-    p.add_argument(
-        "--ship",
-        metavar="NAME",
-        help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
-        "(MODEL must be a shipped checkpoint)",
-    )
+    _add_destination_arguments(p, "zip to write (the weights are unchanged)")
     p.add_argument("--episodes", type=int, default=100, help="--ship's evaluation episodes")
     p.add_argument(
         "--set",
@@ -690,14 +684,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--set 'labels={teammates: reach}')",
     )
     p.add_argument("model", help="checkpoint zip (without a veto head)")
-    p.add_argument(
-        "--out", help="zip to write (the policy's weights are unchanged), and a .json beside it"
-    )
-    p.add_argument(
-        "--ship",
-        metavar="NAME",
-        help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
-        "(MODEL must be a shipped checkpoint)",
+    _add_destination_arguments(
+        p, "zip to write (the policy's weights are unchanged), and a .json beside it"
     )
     p.add_argument("--scenario", help="the rows' scenario (default: obstacles-N for the model's N)")
     p.add_argument(
@@ -863,13 +851,7 @@ def build_parser() -> argparse.ArgumentParser:
         f"(no fit, no weight changes): {', '.join(sorted(DECISION_SETTINGS))}",
     )
     p.add_argument("model", help="checkpoint zip with a fitted veto head")
-    p.add_argument("--out", help="zip to write (the weights are unchanged), and a .json beside it")
-    p.add_argument(
-        "--ship",
-        metavar="NAME",
-        help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
-        "(MODEL must be a shipped checkpoint)",
-    )
+    _add_destination_arguments(p, "zip to write (the weights are unchanged), and a .json beside it")
     p.add_argument(
         "--set",
         action="append",
@@ -1022,18 +1004,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_part_arguments(p: argparse.ArgumentParser, model_help: str, rows: str) -> None:
-    """The arguments ``contact``, ``spacing``, ``second-round`` and ``scene`` share: the model, where the copy goes, the env
-    its synthetic ``rows`` follow and their seed."""
-    p.add_argument("model", help=model_help)
-    p.add_argument(
-        "--out", help="zip to write (every other weight unchanged), and a .json beside it"
-    )
+def _add_destination_arguments(p: argparse.ArgumentParser, out_help: str) -> None:
+    """``--out`` (with ``out_help``) and ``--ship``: where a derived checkpoint goes."""
+    p.add_argument("--out", help=out_help)
     p.add_argument(
         "--ship",
         metavar="NAME",
         help="instead of --out: ship it as sb3_mafcoa/checkpoints/NAME.zip with a manifest entry "
         "(MODEL must be a shipped checkpoint)",
+    )
+
+
+def _add_part_arguments(p: argparse.ArgumentParser, model_help: str, rows: str) -> None:
+    """The arguments ``contact``, ``spacing``, ``second-round`` and ``scene`` share: the model, where the copy goes, the env
+    its synthetic ``rows`` follow and their seed."""
+    p.add_argument("model", help=model_help)
+    _add_destination_arguments(
+        p, "zip to write (every other weight unchanged), and a .json beside it"
     )
     p.add_argument(
         "--scenario", help=f"the env the {rows} follow (default: obstacles-N for the model's N)"
