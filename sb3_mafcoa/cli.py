@@ -418,9 +418,9 @@ def cmd_second_round(args: argparse.Namespace) -> int:
         raise ConfigError(f"second-round: --pair-*: {exc}") from exc
     if args.passes < 1:
         raise ConfigError(f"second-round: --passes {args.passes}: need >= 1")
-    model, scenario = _load_for_part(args)
     if args.margin < 0:
         raise ConfigError(f"second-round: --margin {args.margin}: need >= 0")
+    model, scenario = _load_for_part(args)
     report = add_second_round(
         model, scenario, fit, passes=args.passes, scope=args.scope, margin=args.margin
     )

@@ -52,6 +52,9 @@ from envs.formation.formation import (
 )
 from sb3_mafcoa.contact import CONTACT_INPUTS, contact_tokens
 
+#: what :meth:`SceneNet.keep` keeps where the part flags every action (``veto_head.scene_fallback``;
+#: P37): all five, or the action(s) of its smallest removal logit
+SCENE_FALLBACKS = ("all", "least")
 #: the scene part's default form: per-obstacle code width and self-attention layers (P31)
 SCENE_WIDTH = 64
 SCENE_ATTENTION = 1
@@ -362,8 +365,10 @@ class SceneNet(nn.Module):
                 "the veto head's scene part is not fitted: fit it with "
                 "sb3_mafcoa.scene.fit_scene (python -m sb3_mafcoa scene) before acting"
             )
-        if fallback not in ("all", "least"):
-            raise ValueError(f"SceneNet.keep: fallback={fallback!r}: choose all or least")
+        if fallback not in SCENE_FALLBACKS:
+            raise ValueError(
+                f"SceneNet.keep: fallback={fallback!r}: choose {' or '.join(SCENE_FALLBACKS)}"
+            )
         logits = self(tokens, real)
         kept = ~self._flags(logits, real, "removals", threshold)
         if fallback == "all":

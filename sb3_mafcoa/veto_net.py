@@ -63,7 +63,7 @@ from torch import Tensor, nn
 from envs.formation.formation import N_ACTIONS
 from sb3_mafcoa.contact import ContactNet
 from sb3_mafcoa.obs_utils import agent_index, own_rows
-from sb3_mafcoa.scene import SCENE_ATTENTION, SCENE_WIDTH, SceneNet
+from sb3_mafcoa.scene import SCENE_ATTENTION, SCENE_FALLBACKS, SCENE_WIDTH, SceneNet
 from sb3_mafcoa.second_round import PairSpacingNet
 from sb3_mafcoa.spacing import SpacingNet
 
@@ -127,7 +127,6 @@ VETO_HEAD_DEFAULTS: dict[str, Any] = {
     "second_round_margin": 0.0,
 }
 SECOND_ROUND_SCOPES = ("fell", "all")
-SCENE_FALLBACKS = ("all", "least")
 VETO_HEAD_KEYS = set(VETO_HEAD_DEFAULTS)
 VETO_ENCODERS = ("mlp", "sets")
 #: width of :class:`SetHead`'s per-obstacle code
